@@ -58,8 +58,19 @@ def main() -> None:
     print(f"scene {args.scene}, {args.size}x{args.size} RGB{'+depth' if args.depth else ''}, "
           f"{args.steps} random actions, one process")
     print(f"steps/s: {args.steps / dt:,.0f}  ({step_ms:.3f} ms/step; target >= 2,000 steps/s)")
-    print(f"  render {render_ms:.3f} ms  visibility {vis_ms:.3f} ms  "
-          f"rest (actions, metadata) {max(step_ms - render_ms - vis_ms, 0):.3f} ms")
+    moved = np.mean([a != b for a, b in zip(poses[1:], poses[:-1])])
+    # the controller's own work (actions, collision checks, metadata): the same steps with a stub renderer
+    frame = np.zeros((args.size, args.size, 3), np.uint8)
+    real = cur.renderer.render
+    cur.renderer.render = lambda *a: (frame, None)
+    t4 = time.perf_counter()
+    for a in actions:
+        c.step(a)
+    rest_ms = (time.perf_counter() - t4) / args.steps * 1e3 - vis_ms
+    cur.renderer.render = real
+    print(f"  render {render_ms:.3f} ms per frame, on the {moved:.0%} of steps that changed the pose (a failed "
+          f"action keeps the pose and its frame)  visibility {vis_ms:.3f} ms  "
+          f"rest (actions, collisions, metadata) {rest_ms:.3f} ms")
 
 
 if __name__ == "__main__":

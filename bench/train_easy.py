@@ -1,7 +1,7 @@
 """A short CPU run of the `cnn` agent on the embedded simulator, then val success on easy episodes
 against the uniform random policy (issue acceptance: clearly higher than random).
 
-Run: .venv/bin/python bench/train_easy.py [--steps 150000] [--out runs/bench-easy] [--reward explore-till-seen-count]
+Run: .venv/bin/python bench/train_easy.py [--steps 300000] [--out runs/bench-easy] [--reward baseline] [--scenes 24]
 Prints the two success rates and writes the training curves PNG into the run directory.
 """
 
@@ -24,15 +24,19 @@ from objnav_train.trainer import Trainer, env_config_for
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=150_000)
+    ap.add_argument("--steps", type=int, default=300_000)
     ap.add_argument("--out", default="runs/bench-easy")
-    ap.add_argument("--reward", default="explore-till-seen-count")
+    ap.add_argument("--reward", default="baseline")
+    ap.add_argument("--scenes", type=int, default=24, help="procedural train scenes")
     ap.add_argument("--episodes", type=int, default=96)
+    ap.add_argument("--epochs", type=int, default=2, help="PPO epochs per update")
+    ap.add_argument("--entropy", type=float, default=0.02, help="entropy coefficient")
     args = ap.parse_args()
     cfg = TrainConfig(out=args.out, model="cnn", reward=args.reward, steps=args.steps, workers=2, rollout=128,
-                      width=64, height=64, difficulties=("easy",), procedural_scenes=8, episodes_per_scene=48,
+                      width=64, height=64, difficulties=("easy",), procedural_scenes=args.scenes, episodes_per_scene=48,
                       checkpoint_every=20, val_every=50, val_episodes=48, max_steps=200,
-                      ppo=PPOConfig(num_minibatches=2, seq_len=64))
+                      ppo=PPOConfig(num_minibatches=2, seq_len=64, epochs=args.epochs,
+                                    entropy_coef=args.entropy, normalize_advantages=True))
     Trainer(cfg).train()
     val = env_config_for(cfg, split="val", order="sequential")
     agent, _, _ = load_agent(Path(args.out))

@@ -1,5 +1,7 @@
 """Trainer speed for the `cnn` model with 2 env workers: env steps/s while collecting rollouts and
-learner samples/s in the PPO update (each sample seen once per epoch).
+learner samples/s in the PPO update (each sample seen once per epoch); then the same learner fed
+from the recording of that live run (`--source replay`, PPO and BC), with the share of time it
+waited for the reader.
 
 Run: .venv/bin/python bench/train_speed.py [--updates 6] [--size 64]
 """
@@ -8,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+from dataclasses import replace
 
 import numpy as np
 
@@ -27,12 +30,22 @@ def main() -> None:
                           steps=2 * args.rollout * args.updates, width=args.size, height=args.size,
                           procedural_scenes=2, checkpoint_every=10**6, val_episodes=2,
                           ppo=PPOConfig(num_minibatches=2, seq_len=64))
-        rows = Trainer(cfg, log=lambda *_: None).train()["rows"][1:]  # the first update warms the envs up
-    env = np.median([r["env_steps_per_s"] for r in rows])
-    learn = np.median([r["learner_samples_per_s"] for r in rows])
-    print(f"cnn, 2 workers, {args.size}x{args.size}, rollout {args.rollout}: env steps/s {env:,.0f} (collecting, "
-          f"policy forward included), learner samples/s {learn:,.0f} (4 epochs, sequences of 64), "
-          f"median of {len(rows)} updates")
+        rows = Trainer(replace(cfg, record=f"{tmp}/rec"), log=lambda *_: None).train()["rows"][1:]
+        env = np.median([r["env_steps_per_s"] for r in rows])  # the first update warms the envs up
+        learn = np.median([r["learner_samples_per_s"] for r in rows])
+        print(f"live: cnn, 2 workers, {args.size}x{args.size}, rollout {args.rollout}: env steps/s {env:,.0f} "
+              f"(collecting, policy forward included), learner samples/s {learn:,.0f} (4 epochs, sequences of 64), "
+              f"median of {len(rows)} updates")
+        for objective in ("ppo", "bc"):
+            rcfg = replace(cfg, out=f"{tmp}/replay-{objective}", source="replay", replay=(f"{tmp}/rec",),
+                           objective=objective, replay_batch=cfg.batch, steps=cfg.batch * args.updates)
+            rows = Trainer(rcfg, log=lambda *_: None).train()["rows"][1:]
+            learn = np.median([r["learner_samples_per_s"] for r in rows])
+            wait = np.median([r["replay_wait_fraction"] for r in rows])
+            pad = np.median([r["padding_fraction"] for r in rows])
+            print(f"replay {objective}: learner samples/s {learn:,.0f} "
+                  f"({'4 epochs' if objective == 'ppo' else '1 pass'}, whole episodes packed, padding {pad:.0%}), "
+                  f"waiting for the reader {wait:.1%} of the time, median of {len(rows)} updates")
 
 
 if __name__ == "__main__":

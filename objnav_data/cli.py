@@ -8,10 +8,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .commands import fetch, generate, index, lengths, repair, sim_check, splits, steps, verify
+from .commands import features, fetch, generate, index, lengths, repair, sim_check, splits, steps, verify
 from .errors import ObjnavError
 
-COMMANDS = (splits, lengths, fetch, generate, sim_check, index, steps, verify, repair)
+COMMANDS = (splits, lengths, fetch, generate, sim_check, index, steps, verify, repair, features)
 
 
 def build_parser() -> argparse.ArgumentParser:

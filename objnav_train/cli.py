@@ -1,4 +1,5 @@
-"""`objnav-train`: train (`--source live`), `objnav-train eval RUN|CKPT`, `objnav-train plot RUN`."""
+"""`objnav-train`: train (`--source live`, or `--source replay DIR...`), `objnav-train eval RUN|CKPT`,
+`objnav-train plot RUN`."""
 
 from __future__ import annotations
 
@@ -33,6 +34,16 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-every", type=int)
     p.add_argument("--val-episodes", type=int)
     p.add_argument("--num-minibatches", type=int)
+    p.add_argument("--init", help="start from this checkpoint's (or run directory's) agent weights")
+    r = p.add_argument_group("replay (--source replay DIR [DIR...])")
+    r.add_argument("recordings", nargs="*", metavar="DIR", help="recording directories to train from")
+    r.add_argument("--objective", choices=["ppo", "bc"],
+                   help="ppo: PPO with the recorded log-probs and values; bc: behaviour cloning")
+    r.add_argument("--inflection-weighting", action="store_true", default=None,
+                   help="bc: weight N/n_I on steps whose action differs from the previous one")
+    r.add_argument("--replay-batch", type=int, help="recorded steps per update (whole episodes)")
+    r.add_argument("--features", action="store_true", default=None,
+                   help="train on stored encoder features (objnav-data features DIR --model M)")
     return p
 
 
@@ -63,14 +74,20 @@ def run_train(argv: list[str]) -> int:
                          record=args.record, out=args.out if not resume else str(args.resume), seed=args.seed,
                          dataset_dir=args.dataset_dir, width=args.size, height=args.size,
                          checkpoint_every=args.checkpoint_every, val_every=args.val_every,
-                         val_episodes=args.val_episodes, ppo_num_minibatches=args.num_minibatches)
-    if cfg.source == "replay":
-        raise ObjnavError("--source replay: training from recordings is not built yet; use --source live")
+                         val_episodes=args.val_episodes, ppo_num_minibatches=args.num_minibatches, init=args.init,
+                         replay=tuple(args.recordings) or None, objective=args.objective,
+                         inflection_weighting=args.inflection_weighting, replay_batch=args.replay_batch,
+                         features=args.features)
+    if cfg.source == "live" and args.recordings:
+        raise ObjnavError(f"recording directories {args.recordings} given with --source live; "
+                          "add --source replay to train from them")
     import yaml
 
-    print("config:\n" + yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
-    result = Trainer(cfg).train(resume=resume)
-    print(f"done: {result['updates']} updates, {result['env_steps']} env steps -> {cfg.out} "
+    trainer = Trainer(cfg)
+    print("config:\n" + yaml.safe_dump(config_to_dict(trainer.cfg), sort_keys=False))
+    result = trainer.train(resume=resume)
+    unit = "recorded steps" if cfg.source == "replay" else "env steps"
+    print(f"done: {result['updates']} updates, {result['env_steps']} {unit} -> {cfg.out} "
           f"(metrics.parquet, checkpoints/, objnav-train plot {cfg.out})")
     return 0
 

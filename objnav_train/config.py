@@ -16,7 +16,7 @@ from .ppo import PPOConfig
 @dataclass(frozen=True)
 class TrainConfig:
     out: str = "runs/objnav"
-    source: str = "live"  # live | replay (replay: the recordings issue)
+    source: str = "live"  # live | replay (train from recordings)
     sim: str = "embedded"  # embedded | thor
     model: str = "cnn"  # rgb-resnet18 | rgbd-resnet18 | cnn
     encoder_weights: str = "imagenet"  # imagenet (local cache) | PATH | random
@@ -42,6 +42,14 @@ class TrainConfig:
     height: int = 64
     n_actions: int = 6
     max_steps: int = 500
+    init: str | None = None  # start from this checkpoint's (or run directory's) agent weights
+    # replay (--source replay)
+    replay: tuple[str, ...] = ()  # recording directories
+    objective: str = "ppo"  # ppo (recorded log-probs and values) | bc (behaviour cloning)
+    inflection_weighting: bool = False  # bc: weight N/n_I where the action changes
+    replay_batch: int = 1024  # recorded steps per update (whole episodes, at least this many)
+    replay_prefetch: int = 16  # episodes decoded ahead of the learner
+    features: bool = False  # train on stored encoder features (objnav-data features DIR --model M)
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
@@ -49,7 +57,12 @@ class TrainConfig:
             raise ObjnavError(f"--source must be live or replay, got {self.source!r}")
         if self.workers < 1 or self.rollout < 1 or self.steps < 1:
             raise ObjnavError("--workers, --rollout and --steps must be at least 1")
+        if self.objective not in ("ppo", "bc"):
+            raise ObjnavError(f"--objective must be ppo or bc, got {self.objective!r}")
+        if self.replay_batch < 1:
+            raise ObjnavError("--replay-batch must be at least 1")
         object.__setattr__(self, "difficulties", tuple(self.difficulties))
+        object.__setattr__(self, "replay", tuple(self.replay))
 
     @property
     def batch(self) -> int:
@@ -57,12 +70,13 @@ class TrainConfig:
 
     @property
     def n_updates(self) -> int:
-        return max(1, self.steps // self.batch)
+        return max(1, self.steps // (self.replay_batch if self.source == "replay" else self.batch))
 
 
 def config_to_dict(cfg: TrainConfig) -> dict:
     d = asdict(cfg)
     d["difficulties"] = list(cfg.difficulties)
+    d["replay"] = list(cfg.replay)
     return d
 
 

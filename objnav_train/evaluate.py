@@ -43,7 +43,7 @@ def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed:
                 hidden = agent.initial_hidden(1)
                 done = False
                 while not done:
-                    o = {key: torch.as_tensor(np.asarray(v))[None, None] for key, v in obs.items()}
+                    o = {key: torch.as_tensor(np.array(v))[None, None] for key, v in obs.items()}
                     logits, values, hidden = agent(o, hidden, torch.zeros(1, 1))
                     probs = torch.softmax(logits[0, 0], -1)
                     action = int(probs.argmax()) if greedy else int(torch.multinomial(probs, 1, generator=gen))

@@ -129,19 +129,28 @@ class ObjectNavAgent(nn.Module):
         with torch.no_grad():
             return self.encoder(self._images(rgb))
 
+    def depth_features(self, depth: torch.Tensor) -> torch.Tensor:
+        """The frozen encoder's output (B, 512, 7, 7) for depth tiled to 3 channels (rgbd-resnet18)."""
+        d = depth.float()
+        d = d.permute(0, 3, 1, 2) if d.dim() == 4 else d.unsqueeze(1)
+        d = nn.functional.interpolate(d.expand(-1, 3, -1, -1) / 10.0, size=(224, 224), mode="bilinear",
+                                      align_corners=False)
+        with torch.no_grad():
+            return self.encoder((d - self.mean) / self.std)
+
     def embed(self, obs: dict, feats: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, 1568): the flattened 32x7x7 tensor the GRU reads."""
-        rgb = obs["rgb"]
-        b = rgb.shape[0]
+        """(B, 1568): the flattened 32x7x7 tensor the GRU reads.
+
+        `obs` holds frames (`rgb`, `depth`) or the frozen encoder's stored outputs (`rgb_features`,
+        `depth_features`, from `objnav-data features`), which skip the encoder.
+        """
+        if feats is None:
+            feats = obs["rgb_features"].float() if "rgb_features" in obs else self.features(obs["rgb"])
+        b = feats.shape[0]
         goal = self.goal(obs["goal"].long()).view(b, -1, 1, 1).expand(-1, -1, 7, 7)
-        f = self.rgb_compress(self.features(rgb) if feats is None else feats)
+        f = self.rgb_compress(feats)
         if self.cfg.name == "rgbd-resnet18":
-            d = obs["depth"].float()
-            d = d.permute(0, 3, 1, 2) if d.dim() == 4 else d.unsqueeze(1)
-            d = nn.functional.interpolate(d.expand(-1, 3, -1, -1) / 10.0, size=(224, 224), mode="bilinear",
-                                          align_corners=False)
-            with torch.no_grad():
-                fd = self.encoder((d - self.mean) / self.std)
+            fd = obs["depth_features"].float() if "depth_features" in obs else self.depth_features(obs["depth"])
             x = torch.cat([self.rgb_goal(torch.cat([f, goal], 1)),
                            self.depth_goal(torch.cat([self.depth_compress(fd), goal], 1))], 1)
         else:

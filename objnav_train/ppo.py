@@ -65,18 +65,27 @@ def two_stream_advantages(rewards_e, rewards_i, values_e, values_i, dones, last_
     return cfg.beta_extrinsic * adv_e + cfg.beta_intrinsic * adv_i, ret_e, ret_i
 
 
+def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    return x.mean() if mask is None else (x * mask).sum() / mask.sum().clamp_min(1.0)
+
+
 def ppo_losses(new_logp: torch.Tensor, old_logp: torch.Tensor, advantages: torch.Tensor, new_values: torch.Tensor,
-               old_values: torch.Tensor, returns: torch.Tensor, entropy: torch.Tensor, cfg: PPOConfig) -> dict:
-    """Clipped surrogate, clipped value loss, entropy; `total` is what is minimised."""
+               old_values: torch.Tensor, returns: torch.Tensor, entropy: torch.Tensor, cfg: PPOConfig,
+               mask: torch.Tensor | None = None) -> dict:
+    """Clipped surrogate, clipped value loss, entropy; `total` is what is minimised.
+
+    `mask` (same shape as the log-probs, 1 for real steps) leaves padding out of every mean.
+    """
     ratio = (new_logp - old_logp).exp()
-    pg = torch.max(-advantages * ratio, -advantages * ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip)).mean()
+    pg = masked_mean(torch.max(-advantages * ratio, -advantages * ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip)), mask)
     v_clipped = old_values + (new_values - old_values).clamp(-cfg.value_clip, cfg.value_clip)
-    v_loss = 0.5 * torch.max((new_values - returns) ** 2, (v_clipped - returns) ** 2).mean()
-    ent = entropy.mean()
+    v_err = torch.max((new_values - returns) ** 2, (v_clipped - returns) ** 2)
+    v_loss = 0.5 * (v_err.mean() if mask is None else masked_mean(v_err.mean(-1), mask))
+    ent = masked_mean(entropy, mask)
     total = pg + cfg.value_coef * v_loss - cfg.entropy_coef * ent
     with torch.no_grad():
-        clip_frac = ((ratio - 1.0).abs() > cfg.clip).float().mean()
-        approx_kl = ((ratio - 1.0) - (new_logp - old_logp)).mean()
+        clip_frac = masked_mean(((ratio - 1.0).abs() > cfg.clip).float(), mask)
+        approx_kl = masked_mean((ratio - 1.0) - (new_logp - old_logp), mask)
     return {"total": total, "policy": pg, "value": v_loss, "entropy": ent, "clip_fraction": clip_frac,
             "approx_kl": approx_kl}
 

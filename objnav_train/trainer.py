@@ -29,7 +29,7 @@ from objnav_data.rewards import intrinsic_reward, reward_config
 
 from .config import TrainConfig, config_to_dict, save_config
 from .models import ModelConfig, make_agent
-from .ppo import gae, linear_lr, ppo_losses, sequence_minibatches, two_stream_advantages
+from .ppo import gae, linear_lr, masked_mean, ppo_losses, sequence_minibatches, two_stream_advantages
 from .rnd import RND, IntrinsicNormalizer, NGUAlpha
 
 
@@ -84,6 +84,13 @@ class Storage:
 
 class Trainer:
     def __init__(self, cfg: TrainConfig, log=print) -> None:
+        self.replay_data = None
+        if cfg.source == "replay":  # the env fields (frame size, scenes...) come from the recordings
+            from .replay import replay_files
+            from .replay_train import replay_config
+
+            self.replay_data = replay_files(cfg.replay)
+            cfg = replay_config(cfg, self.replay_data)
         self.cfg, self.log = cfg, log
         self.run = Path(cfg.out)
         torch.set_num_threads(cfg.threads)
@@ -117,7 +124,8 @@ class Trainer:
                                          autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
 
     # ----- checkpoints -----
-    def save_checkpoint(self, envs, next_obs, next_start, hidden, name: str = "latest.pt") -> Path:
+    def save_checkpoint(self, envs, next_obs, next_start, hidden, name: str = "latest.pt",
+                        extra: dict | None = None) -> Path:
         path = self.run / "checkpoints" / name
         path.parent.mkdir(parents=True, exist_ok=True)
         state = {
@@ -130,6 +138,7 @@ class Trainer:
             "rnd": self.rnd.state_dict() if self.rnd is not None else None,
             "intrinsic_normalizer": self.normalizer.state_dict() if self.normalizer is not None else None,
             "ngu_alpha": self.ngu.state_dict() if self.ngu is not None else None,
+            **(extra or {}),
         }
         tmp = path.with_name(f".{path.name}.tmp")
         torch.save(state, tmp)
@@ -159,10 +168,28 @@ class Trainer:
         return state
 
     # ----- the loop -----
+    def init_from(self, path: str) -> None:
+        """Start from another run's agent weights (a checkpoint file or run directory)."""
+        p = Path(path)
+        p = (p / "checkpoints" / "best.pt" if (p / "checkpoints" / "best.pt").exists() else p / "checkpoints"
+             / "latest.pt") if p.is_dir() else p
+        if not p.is_file():
+            raise ObjnavError(f"--init {path}: no checkpoint there (a .pt file or a run directory)")
+        state = torch.load(p, map_location="cpu", weights_only=False)
+        try:
+            self.agent.load_state_dict(state["agent"])
+        except RuntimeError as exc:
+            raise ObjnavError(f"--init {path}: its agent does not fit this run's model {self.cfg.model!r} "
+                              f"({str(exc).splitlines()[0]})") from None
+
     def train(self, resume: bool = False) -> dict:
         cfg, agent = self.cfg, self.agent
+        if cfg.source == "replay":
+            return self._train_replay(resume)
         self.run.mkdir(parents=True, exist_ok=True)
         save_config(cfg, self.run / "config.yaml")
+        if cfg.init and not resume:
+            self.init_from(cfg.init)
         envs = self.make_envs()
         try:
             latest = self.run / "checkpoints" / "latest.pt"
@@ -187,6 +214,25 @@ class Trainer:
             envs.close()
             if self.recorder is not None:
                 self.recorder.close()
+
+    def _train_replay(self, resume: bool) -> dict:
+        from .replay_train import train_from_replay
+
+        data = self.replay_data
+        self.run.mkdir(parents=True, exist_ok=True)
+        save_config(self.cfg, self.run / "config.yaml")
+        self.log(f"replay: {len(data.files)} complete episodes, {data.steps} steps, policies {', '.join(data.policies)}"
+                 + (f" ({data.skipped} truncated episodes left out)" if data.skipped else ""))
+        state = None
+        if resume:
+            latest = self.run / "checkpoints" / "latest.pt"
+            if not latest.exists():
+                raise ObjnavError(f"--resume {self.run}: no checkpoints/latest.pt to resume from")
+            state = self.load_checkpoint(latest)
+            self.log(f"resumed {self.run} at update {self.update} ({self.env_steps} recorded steps)")
+        elif self.cfg.init:
+            self.init_from(self.cfg.init)
+        return train_from_replay(self, data, state)
 
     def _loop(self, envs, next_obs, next_start, hidden) -> dict:
         cfg, agent = self.cfg, self.agent
@@ -264,10 +310,12 @@ class Trainer:
                 self.save_checkpoint(envs, next_obs, next_start, hidden)
         return {"updates": self.update, "env_steps": self.env_steps, "rows": self.rows}
 
-    def _ppo_update(self, st: Storage, adv: torch.Tensor, returns: torch.Tensor) -> dict:
+    def _ppo_update(self, st, adv: torch.Tensor, returns: torch.Tensor, mask: torch.Tensor | None = None,
+                    seq: int | None = None) -> dict:
+        """PPO epochs over (T, N) storage (live) or a packed replay batch (`mask`, whole columns)."""
         cfg, agent = self.cfg.ppo, self.agent
         T, N = st.rewards.shape
-        seq = cfg.seq_len or T
+        seq = seq or cfg.seq_len or T
         sums: dict[str, float] = {}
         count = 0
         for _ in range(cfg.epochs):
@@ -281,10 +329,15 @@ class Trainer:
                 logits, values, _ = agent(obs, h0, st.starts[steps, cols] * (steps > starts.view(1, -1)).float())
                 dist = Categorical(logits=logits)
                 a = adv[steps, cols]
+                m = mask[steps, cols] if mask is not None else None
                 if cfg.normalize_advantages:
-                    a = (a - a.mean()) / (a.std() + 1e-8)
+                    if m is None:
+                        a = (a - a.mean()) / (a.std() + 1e-8)
+                    else:
+                        mu = masked_mean(a, m)
+                        a = (a - mu) / (masked_mean((a - mu) ** 2, m).sqrt() + 1e-8)
                 out = ppo_losses(dist.log_prob(st.actions[steps, cols]), st.logp[steps, cols], a,
-                                 values, st.values[steps, cols], returns[steps, cols], dist.entropy(), cfg)
+                                 values, st.values[steps, cols], returns[steps, cols], dist.entropy(), cfg, m)
                 loss = out["total"]
                 if self.rnd is not None:  # the predictor learns the target on this minibatch's frames
                     rgb = obs["rgb"].reshape(-1, *obs["rgb"].shape[2:])

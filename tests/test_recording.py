@@ -196,6 +196,8 @@ def test_sigkill_mid_episode_then_repair(tmp_path):
                     size = parts[0].stat().st_size
                 except FileNotFoundError:
                     continue
+                if size == 0:  # created, header not written yet (a loaded machine can see this)
+                    continue
                 first = first_size.setdefault(parts[0].name, size)
                 if size > first + 6000:  # a few step chunks on top of the header
                     break

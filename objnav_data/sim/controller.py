@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from ..errors import ObjnavError
@@ -114,6 +115,7 @@ class EmbeddedController:
         self._tan_v = math.tan(math.radians(self.fov) / 2)
         self._scenes: dict[str, LoadedScene] = {}
         self._visible = np.zeros(0, bool)
+        self._frame_key, self._frame = None, (None, None)  # the last rendered pose and its frames
         self.last_event: Event | None = None
         self.reset(scene or DEFAULT_SCENE)
 
@@ -378,12 +380,19 @@ class EmbeddedController:
     def _emit(self, action: object, ok: bool, error: str, ret: object) -> Event:
         cur = self._cur
         s = cur.scene
-        rgb, depth = cur.renderer.render(self.x, self.z, AGENT_HEIGHT, self.yaw, self.horizon)
+        key = (id(cur.renderer), self.x, self.z, self.yaw, self.horizon)
+        if key == self._frame_key:  # the pose did not change (a failed action): the same frames
+            rgb, depth = self._frame
+        else:  # read-only, as AI2-THOR's frames are, so an unchanged pose can hand out the same arrays
+            rgb, depth = cur.renderer.render(self.x, self.z, AGENT_HEIGHT, self.yaw, self.horizon)
+            rgb.flags.writeable = False
+            if depth is not None:
+                depth.flags.writeable = False
+            self._frame_key, self._frame = key, (rgb, depth)
         visible_objects(self.x, AGENT_HEIGHT, self.z, math.radians(self.yaw), math.radians(self.horizon),
                         self._tan_h, self._tan_v, self.visibility_distance, cur.points, cur.first, cur.centres,
                         s.block_top, s.origin[0], s.origin[1], s.cell, s.primitives, self._visible)
-        d = np.sqrt((cur.centres[:, 0] - self.x) ** 2 + (cur.centres[:, 1] - AGENT_HEIGHT) ** 2
-                    + (cur.centres[:, 2] - self.z) ** 2).tolist()
+        d = _distances(cur.centres, self.x, AGENT_HEIGHT, self.z).tolist()
         vis = self._visible.tolist()
         objects = [{**o, "visible": v, "distance": dist} for o, v, dist in zip(cur.static_objects, vis, d)]
         metadata = {
@@ -402,6 +411,14 @@ class EmbeddedController:
         }
         self.last_event = Event(metadata, rgb, depth)
         return self.last_event
+
+
+@numba.njit(cache=True)
+def _distances(centres: np.ndarray, x: float, y: float, z: float) -> np.ndarray:
+    out = np.empty(centres.shape[0])
+    for i in range(centres.shape[0]):
+        out[i] = math.sqrt((centres[i, 0] - x) ** 2 + (centres[i, 1] - y) ** 2 + (centres[i, 2] - z) ** 2)
+    return out
 
 
 def _finite(value: object, name: str) -> float:

@@ -12,9 +12,11 @@ of true any-angle lengths.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .scene import AGENT_RADIUS, BOX, Scene
@@ -39,9 +41,8 @@ class Navigation:
         return 0 <= v < self.clear.shape[0] and 0 <= u < self.clear.shape[1] and bool(self.clear[v, u])
 
     def segment_clear(self, x0: float, z0: float, x1: float, z1: float) -> bool:
-        n = max(2, int(np.hypot(x1 - x0, z1 - z0) / FINE) + 2)
-        t = np.linspace(0.0, 1.0, n)
-        return bool(self.points_clear(x0 + (x1 - x0) * t, z0 + (z1 - z0) * t).all())
+        """Whether the agent's centre may travel the straight segment (sampled finer than the raster)."""
+        return _segment_clear(self.clear, self.fine_origin[0], self.fine_origin[1], FINE, x0, z0, x1, z1)
 
     def points_clear(self, xs: np.ndarray, zs: np.ndarray) -> np.ndarray:
         u = np.floor((xs - self.fine_origin[0]) / FINE).astype(np.int64)
@@ -60,6 +61,18 @@ class Navigation:
     @property
     def n_grid(self) -> int:
         return int(self.reachable.sum())
+
+
+@numba.njit(cache=True)
+def _segment_clear(clear, fx0, fz0, fine, x0, z0, x1, z1):
+    n = max(2, int(math.hypot(x1 - x0, z1 - z0) / fine) + 2)
+    for k in range(n):
+        t = k / (n - 1)
+        u = int(math.floor((x0 + (x1 - x0) * t - fx0) / fine))
+        v = int(math.floor((z0 + (z1 - z0) * t - fz0) / fine))
+        if u < 0 or v < 0 or v >= clear.shape[0] or u >= clear.shape[1] or not clear[v, u]:
+            return False
+    return True
 
 
 def _obstacle_raster(scene: Scene, fz: int, fx: int, fine_origin) -> np.ndarray:

@@ -1,12 +1,13 @@
 """First-person RGB and depth by ray casting the 2.5D scene.
 
 Every pixel's ray is split into a horizontal direction (azimuth) and a slope (rise per metre
-travelled over the floor). Rays sharing an azimuth bin share one 2D walk through the grid,
-which lists what they pass (blocks and object primitives, as intervals of floor distance);
-each pixel then finds the first interval its own height crosses, or the floor or ceiling.
-This is exact for any camera pitch up to the azimuth bin (half a pixel at the image centre),
-and costs one 2D walk per bin plus a few tests per pixel. Both kernels are numba-compiled
-(`cache=True`, so a process pays compilation once per machine).
+travelled over the floor). Rays sharing an azimuth bin (one pixel wide at the image centre) share
+one 2D walk through the grid, which lists what they pass (blocks and object primitives, as
+intervals of floor distance, with the colours of their sides and caps); each pixel then finds the
+first interval its own height crosses, or the floor or ceiling. This is exact for any camera
+pitch up to the azimuth bin (at most half a pixel sideways), and costs one 2D walk per bin plus a
+few tests per pixel. Primitives are tested only on the bins their bounding circle covers. Both
+kernels are numba-compiled (`cache=True`, so a process pays compilation once per machine).
 """
 
 from __future__ import annotations
@@ -56,12 +57,12 @@ def camera_table(width: int, height: int, vfov: float, horizon: float) -> Camera
     fwd = Y * math.sin(th) + math.cos(th)
     h = np.maximum(np.hypot(X, fwd), 1e-9)
     az = np.arctan2(X, fwd)
-    step = math.atan(1.0 / f) / 2  # half a pixel at the centre
+    step = math.atan(1.0 / f)  # one pixel at the centre
     bins = np.round(az / step).astype(np.int64).ravel()
     unique, inverse = np.unique(bins, return_inverse=True)
     norm = np.sqrt(X ** 2 + Y ** 2 + 1.0)
     slope = (up / h).ravel()
-    return CameraTable(width, height, vfov, horizon, inverse.astype(np.int32), slope,
+    return CameraTable(width, height, vfov, horizon, inverse.astype(np.int16 if len(unique) < 32767 else np.int32), slope,
                        (np.sqrt(1.0 + slope ** 2) / norm.ravel()), unique * step)
 
 
@@ -122,43 +123,58 @@ def dda_start(px, pz, dx, dz, ox, oz, cell):
 
 
 @numba.njit(cache=True, inline="always")
-def _put(ev, k, n, t0, t1, bot, top, ident, face):
-    ev[k, n, 0], ev[k, n, 1], ev[k, n, 2] = t0, t1, bot
-    ev[k, n, 3], ev[k, n, 4], ev[k, n, 5] = top, ident, face
+def _put(geo, col, k, n, t0, t1, bot, top, side_r, side_g, side_b, cap_r, cap_g, cap_b, block):
+    geo[n, k, 0], geo[n, k, 1], geo[n, k, 2], geo[n, k, 3] = t0, t1, bot, top
+    col[n, k, 0], col[n, k, 1], col[n, k, 2] = side_r, side_g, side_b
+    col[n, k, 3], col[n, k, 4], col[n, k, 5], col[n, k, 6] = cap_r, cap_g, cap_b, block
+
+
+@numba.njit(cache=True, inline="always")
+def _put_block(geo, col, k, n, t0, t1, top, mat, face, px, pz, dx, dz, palette):
+    lit = 0.8 if face == 0 else 1.0
+    w = (pz + t0 * dz) if face == 0 else (px + t0 * dx)
+    if w - math.floor(w) < 0.015:
+        lit *= 0.88  # panel seams every metre
+    _put(geo, col, k, n, t0, t1, 0.0, top, palette[mat, 0, 0] * lit, palette[mat, 0, 1] * lit,
+         palette[mat, 0, 2] * lit, palette[mat, 1, 0], palette[mat, 1, 1], palette[mat, 1, 2], 1.0)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling, prims,
-              ev, ev_n, ray_dir):
-    """For each azimuth, the intervals of floor distance where the ray passes a block or primitive.
+def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling, prims, palette,
+              geo, col, ev_n, ray_dir, t_wall):
+    """For each azimuth, the intervals of floor distance where the ray passes a block or primitive,
+    front to back, with the colours of their sides and caps (constant along one azimuth).
 
-    ev[k, e] = (t0, t1, bottom, top, id, face); id >= 0 is a block material, id < 0 is
-    primitive -(q + 1). Faces: 0 crosses x = const, 1 crosses z = const, 2 a cylinder. The list ends with a full-height wall (or the grid edge).
+    geo[e, k] = (t0, t1, bottom, top); col[e, k] = (side rgb, cap rgb, 1 for a block), event-major
+    so the first events of neighbouring azimuths share cache lines. The list
+    ends with a full-height wall (or the grid edge). Each primitive is tested only on the
+    azimuths its bounding circle covers.
     """
     nz, nx = block_top.shape
-    n_prims = prims.shape[0]
-    for k in range(offsets.shape[0]):
+    n_bins = offsets.shape[0]
+    for k in range(n_bins):
         a = yaw + offsets[k]
         dx, dz = math.sin(a), math.cos(a)
         ray_dir[k, 0], ray_dir[k, 1] = dx, dz
         n = 0
         i, j, si, sj, tdx, tdz, tmx, tmz = dda_start(px, pz, dx, dz, ox, oz, cell)
         t_in, face = 0.0, 0
-        t_wall = MAX_DIST
+        t_wall[k] = MAX_DIST
         while t_in < MAX_DIST and n < MAX_EVENTS - 1:
             t_out = min(tmx, tmz)
             if i < 0 or j < 0 or i >= nz or j >= nx:
-                _put(ev, k, n, t_in, 1e30, 0.0, 1e30, 0.0, face)
+                _put_block(geo, col, k, n, t_in, 1e30, 1e30, 0, face, px, pz, dx, dz, palette)
                 n += 1
-                t_wall = t_in
+                t_wall[k] = t_in
                 break
             h = block_top[i, j]
             if h > 0:
                 full = h >= ceiling
-                _put(ev, k, n, t_in, 1e30 if full else t_out, 0.0, h, block_mat[i, j], face)
+                _put_block(geo, col, k, n, t_in, 1e30 if full else t_out, h, block_mat[i, j], face, px, pz, dx, dz,
+                           palette)
                 n += 1
                 if full:
-                    t_wall = t_in
+                    t_wall[k] = t_in
                     break
             if tmx < tmz:
                 t_in, face = tmx, 0
@@ -168,49 +184,73 @@ def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling,
                 t_in, face = tmz, 1
                 tmz += tdz
                 i += si
-        # object primitives in front of the terminating wall, inserted in order of entry
-        for q in range(n_prims):
+        ev_n[k] = n
+    lo_off, hi_off = offsets[0], offsets[n_bins - 1]
+    for q in range(prims.shape[0]):
+        box = prims[q, 0] == BOX
+        if box:
+            cx, cz = 0.5 * (prims[q, 1] + prims[q, 2]), 0.5 * (prims[q, 3] + prims[q, 4])
+            rad = 0.5 * math.hypot(prims[q, 2] - prims[q, 1], prims[q, 4] - prims[q, 3])
+        else:
+            cx, cz, rad = prims[q, 1], prims[q, 2], prims[q, 3]
+        d = math.hypot(cx - px, cz - pz)
+        k0, k1 = 0, n_bins
+        if d > rad + 1e-9:  # the azimuths the bounding circle covers
+            half = math.asin(rad / d)
+            phi = math.atan2(cx - px, cz - pz) - yaw
+            phi = (phi + math.pi) % (2.0 * math.pi) - math.pi
+            if phi + half < lo_off or phi - half > hi_off:
+                continue
+            k0 = np.searchsorted(offsets, phi - half)
+            k1 = np.searchsorted(offsets, phi + half, side="right")
+        r0, g0, b0 = prims[q, 7], prims[q, 8], prims[q, 9]
+        for k in range(k0, k1):
+            n = ev_n[k]
             if n >= MAX_EVENTS:
-                break
-            if prims[q, 0] == BOX:
+                continue
+            dx, dz = ray_dir[k, 0], ray_dir[k, 1]
+            if box:
                 t0, t1, f = _ray_box(px, pz, dx, dz, prims[q, 1], prims[q, 2], prims[q, 3], prims[q, 4])
             else:
-                t0, t1 = _ray_circle(px, pz, dx, dz, prims[q, 1], prims[q, 2], prims[q, 3])
+                t0, t1 = _ray_circle(px, pz, dx, dz, cx, cz, rad)
                 f = 2
-            if t1 <= 0.0 or t0 > t1 or t0 >= t_wall:
+            if t1 <= 0.0 or t0 > t1 or t0 >= t_wall[k]:
                 continue
             t0 = max(t0, 0.0)
+            if f == 2:
+                nxv, nzv = (px + t0 * dx - cx) / rad, (pz + t0 * dz - cz) / rad
+                lit = 0.5 + 0.5 * max(0.0, -(nxv * dx + nzv * dz))
+            else:
+                lit = 0.78 if f == 0 else 0.95
             m = n
-            while m > 0 and ev[k, m - 1, 0] > t0:
-                ev[k, m, :] = ev[k, m - 1, :]
+            while m > 0 and geo[m - 1, k, 0] > t0:
+                geo[m, k, :] = geo[m - 1, k, :]
+                col[m, k, :] = col[m - 1, k, :]
                 m -= 1
-            _put(ev, k, m, t0, t1, prims[q, 5], prims[q, 6], -(q + 1), f)
-            n += 1
-        ev_n[k] = n
+            _put(geo, col, k, m, t0, t1, prims[q, 5], prims[q, 6], r0 * lit, g0 * lit, b0 * lit, r0, g0, b0, 0.0)
+            ev_n[k] = n + 1
 
 
 @numba.njit(cache=True, fastmath=True, error_model="numpy")
 def shade(bin_of_pixel, slope, depth_factor, plane_t, plane_kind, px, pz, cam_y, ray_dir, ceiling,
-          ev, ev_n,
-          palette, floor_tex, tex_x0, tex_z0, prims, rgb, depth):
+          geo, col, ev_n, ftex, gox, goz, rgb, depth):
     """Colour (and z-depth) of every pixel from the per-azimuth interval lists."""
-    tex_h, tex_w = floor_tex.shape[0], floor_tex.shape[1]
     n_pix = bin_of_pixel.shape[0]
+    inv_ceiling = 1.0 / ceiling
     for p in range(n_pix):
         k = bin_of_pixel[p]
         s = slope[p]
-        t_plane, plane = plane_t[p], plane_kind[p]
-        hit_t, kind, e_hit = t_plane, 0, -1  # kind: 0 plane, 1 side, 2 top, 3 bottom
+        hit_t, kind, e_hit = plane_t[p], 0, -1  # kind: 0 plane, 1 side, 2 top, 3 bottom
         for e in range(ev_n[k]):
-            t0 = ev[k, e, 0]
+            t0 = geo[e, k, 0]
             if t0 >= hit_t:
                 break
-            bot, top = ev[k, e, 2], ev[k, e, 3]
+            bot, top = geo[e, k, 2], geo[e, k, 3]
             y0 = cam_y + s * t0
             if bot <= y0 <= top:
                 hit_t, kind, e_hit = t0, 1, e
                 break
-            t1 = min(ev[k, e, 1], hit_t)
+            t1 = min(geo[e, k, 1], hit_t)
             y1 = cam_y + s * t1
             if y0 > top and y1 <= top:
                 hit_t, kind, e_hit = (top - cam_y) / s, 2, e
@@ -218,52 +258,26 @@ def shade(bin_of_pixel, slope, depth_factor, plane_t, plane_kind, px, pz, cam_y,
             if y0 < bot and y1 >= bot:
                 hit_t, kind, e_hit = (bot - cam_y) / s, 3, e
                 break
-        dx, dz = ray_dir[k, 0], ray_dir[k, 1]
-        hx, hz = px + hit_t * dx, pz + hit_t * dz
-        hy = cam_y + s * hit_t
-        r = g = b = 0.8
         if kind == 0:
-            if plane == 1:
-                u = int((hx - tex_x0) * TEX_PER_M)
-                v = int((hz - tex_z0) * TEX_PER_M)
-                u = min(max(u, 0), tex_w - 1)
-                v = min(max(v, 0), tex_h - 1)
-                r, g, b = floor_tex[v, u, 0], floor_tex[v, u, 1], floor_tex[v, u, 2]
+            if plane_kind[p] == 1:  # floor: the room's colour, 0.5 m tiles of two shades, grout lines
+                hx = px + hit_t * ray_dir[k, 0]
+                hz = pz + hit_t * ray_dir[k, 1]
+                u = min(max(int((hx - gox) * TEX_PER_M), 0), ftex.shape[1] - 1)
+                v = min(max(int((hz - goz) * TEX_PER_M), 0), ftex.shape[0] - 1)
+                r, g, b = ftex[v, u, 0], ftex[v, u, 1], ftex[v, u, 2]
             else:
                 r, g, b = 0.94, 0.94, 0.91
+        elif kind == 1:
+            r, g, b = col[e_hit, k, 0], col[e_hit, k, 1], col[e_hit, k, 2]
+            if col[e_hit, k, 6] > 0.0:  # block sides: skirting board, light falling off downwards
+                hy = cam_y + s * hit_t
+                lit = 0.88 + 0.12 * hy * inv_ceiling
+                if hy < 0.08:
+                    lit *= 0.55
+                r, g, b = r * lit, g * lit, b * lit
         else:
-            eid = int(ev[k, e_hit, 4])
-            face = int(ev[k, e_hit, 5])
-            if eid >= 0:  # block
-                side = 0 if kind == 1 else 1
-                r, g, b = palette[eid, side, 0], palette[eid, side, 1], palette[eid, side, 2]
-                if kind == 1:
-                    lit = 0.8 if face == 0 else 1.0
-                    if hy < 0.08:
-                        lit *= 0.55  # skirting board
-                    w = hz if face == 0 else hx
-                    if w - math.floor(w) < 0.015:
-                        lit *= 0.88
-                    lit *= 0.88 + 0.12 * hy / ceiling
-                elif kind == 3:
-                    lit = 0.5
-                else:
-                    lit = 1.0
-                r, g, b = r * lit, g * lit, b * lit
-            else:
-                q = -eid - 1
-                r, g, b = prims[q, 7], prims[q, 8], prims[q, 9]
-                if kind == 1:
-                    if face == 2:
-                        nxv, nzv = (hx - prims[q, 1]) / prims[q, 3], (hz - prims[q, 2]) / prims[q, 3]
-                        lit = 0.5 + 0.5 * max(0.0, -(nxv * dx + nzv * dz))
-                    else:
-                        lit = 0.78 if face == 0 else 0.95
-                elif kind == 2:
-                    lit = 1.0
-                else:
-                    lit = 0.5
-                r, g, b = r * lit, g * lit, b * lit
+            lit = 1.0 if kind == 2 else 0.5
+            r, g, b = col[e_hit, k, 3] * lit, col[e_hit, k, 4] * lit, col[e_hit, k, 5] * lit
         fog = 255.0 - 76.5 * min(hit_t * (1.0 / 12.0), 1.0)  # colours are <= 1, so this stays <= 255
         rgb[p, 0] = np.uint8(r * fog)
         rgb[p, 1] = np.uint8(g * fog)
@@ -297,7 +311,7 @@ class Renderer:
         self.width, self.height, self.vfov, self.depth = width, height, vfov, depth
         self._tables: dict[float, CameraTable] = {}
         self._prims = np.ascontiguousarray(scene.primitives, dtype=np.float64)
-        self._floor_tex, self._tex_origin = floor_texture(scene)
+        self._ftex, self._tex_origin = floor_texture(scene)
         self._palette = np.ascontiguousarray(scene.palette, dtype=np.float64)
         self._k = 0
         self._plane_cache: dict = {}
@@ -317,8 +331,8 @@ class Renderer:
             with np.errstate(divide="ignore"):
                 floor_t = np.where(s < -1e-12, cam_y / -s, np.inf)
                 ceil_t = np.where(s > 1e-12, (self.scene.ceiling - cam_y) / s, np.inf)
-            kind = np.where(s < -1e-12, 1, np.where(s > 1e-12, 2, 0)).astype(np.int64)
-            plane_t = np.minimum(np.minimum(floor_t, ceil_t), 1e30)
+            kind = np.where(s < -1e-12, 1, np.where(s > 1e-12, 2, 0)).astype(np.int8)
+            plane_t = np.minimum(np.minimum(floor_t, ceil_t), 1e30).astype(np.float32)
             self._plane_cache[key] = (plane_t, kind)
         return self._plane_cache[key]
 
@@ -326,20 +340,24 @@ class Renderer:
         if k <= self._k:
             return
         self._k = k
-        self._ev = (np.zeros((k, MAX_EVENTS, 6)), np.zeros(k, np.int64))
+        self._ev = (np.zeros((MAX_EVENTS, k, 4)), np.zeros((MAX_EVENTS, k, 7), np.float32), np.zeros(k, np.int64))
         self._dir = np.zeros((k, 2))
+        self._t_wall = np.zeros(k)
+
+    def _cast(self, x: float, z: float, yaw_deg: float, t: CameraTable) -> None:
+        s = self.scene
+        cast_rays(x, z, math.radians(yaw_deg), t.ray_offsets, s.block_top, s.block_material, s.origin[0], s.origin[1],
+                  s.cell, s.ceiling, self._prims, self._palette, *self._ev, self._dir, self._t_wall)
 
     def render(self, x: float, z: float, cam_y: float, yaw_deg: float, horizon: float):
         """(rgb uint8 HxWx3, depth float32 HxW metres or None)."""
         t = self.table(horizon)
         s = self.scene
-        yaw = math.radians(yaw_deg)
-        cast_rays(x, z, yaw, t.ray_offsets, s.block_top, s.block_material, s.origin[0], s.origin[1], s.cell,
-                  s.ceiling, self._prims, *self._ev, self._dir)
+        self._cast(x, z, yaw_deg, t)
         rgb = np.empty((self.height * self.width, 3), np.uint8)
         depth = np.empty(self.height * self.width if self.depth else 0, np.float32)
         plane_t, plane_kind = self._planes(t, cam_y)
         shade(t.bin_of_pixel, t.slope, t.depth_factor, plane_t, plane_kind, x, z, cam_y, self._dir, s.ceiling, *self._ev,
-              self._palette, self._floor_tex, *self._tex_origin, self._prims, rgb, depth)
+              self._ftex, self._tex_origin[0], self._tex_origin[1], rgb, depth)
         rgb = rgb.reshape(self.height, self.width, 3)
         return rgb, (depth.reshape(self.height, self.width) if self.depth else None)

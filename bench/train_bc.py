@@ -1,0 +1,63 @@
+"""Behaviour cloning from expert recordings of the embedded simulator, then val success against
+the uniform random policy (issue acceptance: clearly above random).
+
+Run: .venv/bin/python bench/train_bc.py [--episodes 200] [--steps 150000] [--out runs/bench-bc]
+Records `--episodes` expert episodes on procedural train scenes (once; reused when present),
+trains the `cnn` agent with `--objective bc` and inflection weighting, evaluates on val.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from objnav_data.env import make_env
+from objnav_data.policies import RandomPolicy, run_episode
+from objnav_data.record import RecordConfig, record
+from objnav_train.cli import load_agent
+from objnav_train.config import TrainConfig
+from objnav_train.evaluate import evaluate_agent
+from objnav_train.plots import plot_run
+from objnav_train.ppo import PPOConfig
+from objnav_train.trainer import Trainer, env_config_for
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=200, help="expert episodes to record")
+    ap.add_argument("--scenes", type=int, default=24, help="procedural train scenes they come from")
+    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--steps", type=int, default=150_000, help="recorded steps consumed by the learner")
+    ap.add_argument("--no-inflection", action="store_true")
+    ap.add_argument("--val", type=int, default=96, help="val episodes for the comparison")
+    ap.add_argument("--out", default="runs/bench-bc")
+    args = ap.parse_args()
+    out = Path(args.out)
+    rec = out / "expert"
+    if not (rec / "index.parquet").exists():
+        s = record(RecordConfig(out=str(rec), split="train", episodes=args.episodes, size=args.size,
+                                num_scenes=args.scenes, max_steps=200, seed=11))
+        print(f"recorded {s['episodes']} expert episodes, {s['steps']} steps, success {s['success']:.3f}")
+    cfg = TrainConfig(out=str(out / "run"), source="replay", replay=(str(rec),), objective="bc", model="cnn",
+                      inflection_weighting=not args.no_inflection, steps=args.steps, replay_batch=1024,
+                      val_every=40, val_episodes=48, checkpoint_every=20, seed=0,
+                      ppo=PPOConfig(num_minibatches=4, lr=3e-4))
+    trainer = Trainer(cfg)
+    trainer.train()
+    val = env_config_for(trainer.cfg, split="val", order="sequential")
+    agent, _, _ = load_agent(out / "run")
+    ours = evaluate_agent(agent, val, episodes=args.val, seed=4242)
+    env = make_env(val)
+    rand = [run_episode(env, RandomPolicy(seed=1), options={"episode_index": k}) for k in
+            range(min(args.val, len(env.episodes)))]
+    by = {d: [r["success"] for r in ours["rows"] if r["difficulty"] == d] for d in ("easy", "medium", "hard")}
+    print(f"val episodes: BC cnn success {ours['success']:.3f} (SPL {ours['spl']:.3f}) over {ours['episodes']} "
+          f"({', '.join(f'{d} {np.mean(v):.3f} of {len(v)}' for d, v in by.items() if v)}); "
+          f"uniform random success {np.mean([r['success'] for r in rand]):.3f} over {len(rand)}")
+    print(f"curves: {plot_run(out / 'run')}")
+
+
+if __name__ == "__main__":
+    main()
