@@ -1,9 +1,10 @@
 """Behaviour cloning from expert recordings of the embedded simulator, then val success against
 the uniform random policy (issue acceptance: clearly above random).
 
-Run: .venv/bin/python bench/train_bc.py [--episodes 200] [--steps 150000] [--out runs/bench-bc]
+Run: .venv/bin/python bench/train_bc.py [--episodes 200] [--steps 200000] [--out runs/bench-bc]
 Records `--episodes` expert episodes on procedural train scenes (once; reused when present),
-trains the `cnn` agent with `--objective bc` and inflection weighting, evaluates on val.
+trains the `cnn` agent with `--objective bc` and inflection weighting, evaluates on val episodes
+of the same difficulties (the run takes them from the recording).
 """
 
 from __future__ import annotations
@@ -29,21 +30,28 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=200, help="expert episodes to record")
     ap.add_argument("--scenes", type=int, default=24, help="procedural train scenes they come from")
     ap.add_argument("--size", type=int, default=64)
-    ap.add_argument("--steps", type=int, default=150_000, help="recorded steps consumed by the learner")
+    ap.add_argument("--steps", type=int, default=200_000, help="recorded steps consumed by the learner")
     ap.add_argument("--no-inflection", action="store_true")
     ap.add_argument("--val", type=int, default=96, help="val episodes for the comparison")
     ap.add_argument("--out", default="runs/bench-bc")
+    ap.add_argument("--difficulty", nargs="+", default=["easy"], choices=["easy", "medium", "hard", "all"],
+                    help="episodes recorded and evaluated (default easy, as bench/train_easy.py)")
+    ap.add_argument("--batch", type=int, default=256, help="recorded steps per update (two minibatches)")
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--val-every", type=int, default=150, help="updates between validations")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads")
     args = ap.parse_args()
     out = Path(args.out)
     rec = out / "expert"
     if not (rec / "index.parquet").exists():
+        difficulties = () if "all" in args.difficulty else tuple(args.difficulty)
         s = record(RecordConfig(out=str(rec), split="train", episodes=args.episodes, size=args.size,
-                                num_scenes=args.scenes, max_steps=200, seed=11))
+                                num_scenes=args.scenes, max_steps=200, seed=11, difficulties=difficulties))
         print(f"recorded {s['episodes']} expert episodes, {s['steps']} steps, success {s['success']:.3f}")
     cfg = TrainConfig(out=str(out / "run"), source="replay", replay=(str(rec),), objective="bc", model="cnn",
-                      inflection_weighting=not args.no_inflection, steps=args.steps, replay_batch=1024,
-                      val_every=40, val_episodes=48, checkpoint_every=20, seed=0,
-                      ppo=PPOConfig(num_minibatches=4, lr=3e-4))
+                      inflection_weighting=not args.no_inflection, steps=args.steps, replay_batch=args.batch,
+                      val_every=args.val_every, val_episodes=48, checkpoint_every=50, seed=0, threads=args.threads,
+                      ppo=PPOConfig(num_minibatches=2, lr=args.lr))
     trainer = Trainer(cfg)
     trainer.train()
     val = env_config_for(trainer.cfg, split="val", order="sequential")

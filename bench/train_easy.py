@@ -29,13 +29,17 @@ def main() -> None:
     ap.add_argument("--reward", default="baseline")
     ap.add_argument("--scenes", type=int, default=24, help="procedural train scenes")
     ap.add_argument("--episodes", type=int, default=96)
-    ap.add_argument("--epochs", type=int, default=2, help="PPO epochs per update")
+    ap.add_argument("--epochs", type=int, default=4, help="PPO epochs per update")
+    ap.add_argument("--workers", type=int, default=8, help="env worker processes")
+    ap.add_argument("--rollout", type=int, default=64, help="steps per worker per update")
+    ap.add_argument("--minibatches", type=int, default=4)
     ap.add_argument("--entropy", type=float, default=0.02, help="entropy coefficient")
     args = ap.parse_args()
-    cfg = TrainConfig(out=args.out, model="cnn", reward=args.reward, steps=args.steps, workers=2, rollout=128,
+    cfg = TrainConfig(out=args.out, model="cnn", reward=args.reward, steps=args.steps, workers=args.workers,
+                      rollout=args.rollout,
                       width=64, height=64, difficulties=("easy",), procedural_scenes=args.scenes, episodes_per_scene=48,
                       checkpoint_every=20, val_every=50, val_episodes=48, max_steps=200,
-                      ppo=PPOConfig(num_minibatches=2, seq_len=64, epochs=args.epochs,
+                      ppo=PPOConfig(num_minibatches=args.minibatches, seq_len=64, epochs=args.epochs,
                                     entropy_coef=args.entropy, normalize_advantages=True))
     Trainer(cfg).train()
     val = env_config_for(cfg, split="val", order="sequential")

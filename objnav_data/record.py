@@ -44,6 +44,7 @@ class RecordConfig:
     num_scenes: int = 8  # procedural scenes generated on the fly when no dataset is given
     depth: bool = False
     max_steps: int = 500
+    difficulties: tuple[str, ...] = ()  # only episodes of these difficulties (easy, medium, hard)
 
     def env_config(self) -> EnvConfig:
         dataset = self.dataset
@@ -57,7 +58,7 @@ class RecordConfig:
             raise ObjnavError(f"--scenes must be procedural or robothor-2021, got {self.scenes!r}")
         return env_config(sim=self.sim, dataset_dir=dataset, split=self.split, procedural_scenes=self.num_scenes,
                           order="sequential", seed=self.seed, width=self.size, height=self.size, depth=self.depth,
-                          reward=self.reward, max_steps=self.max_steps)
+                          reward=self.reward, max_steps=self.max_steps, difficulties=self.difficulties)
 
 
 def _plan(n_available: int, n: int, seed: int) -> list[int]:

@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-scenes", type=int, default=8, help="procedural scenes when no --dataset is given")
     p.add_argument("--depth", action="store_true", help="record depth frames too")
     p.add_argument("--max-steps", type=int, default=500)
+    p.add_argument("--difficulty", nargs="+", choices=["easy", "medium", "hard"],
+                   help="only episodes of these path-length difficulties")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resimulate", metavar="EPISODE.mcap",
                    help="replay a recorded episode's actions and check poses and frames match exactly")
@@ -51,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
                               episodes=args.episodes, policy=args.policy, reward=args.reward, workers=args.workers,
                               size=args.size, image_codec=args.image_codec, compression=args.compression,
                               flush_every=args.flush_every, seed=args.seed, num_scenes=args.num_scenes,
-                              depth=args.depth, max_steps=args.max_steps)
+                              depth=args.depth, max_steps=args.max_steps,
+                              difficulties=tuple(args.difficulty or ()))
         s = record(config)
     except ObjnavError as exc:
         print(f"objnav-record: error: {exc}", file=sys.stderr)

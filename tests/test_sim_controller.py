@@ -128,9 +128,19 @@ def test_blocked_move_fails_and_keeps_pose(ctrl):
     x, z = ctrl.scene.centre_of(i, j)
     ctrl.step("TeleportFull", x=x, y=AGENT_HEIGHT, z=z, rotation=0, horizon=0, standing=True)
     before = _pose(ctrl.last_event)
+    frame_before = ctrl.last_event.frame
     e = ctrl.step("MoveAhead")
     assert not e.metadata["lastActionSuccess"] and "blocked" in e.metadata["errorMessage"]
     assert _pose(e) == before
+    # the unchanged pose hands out the same frame; frames are read-only, as AI2-THOR's are
+    assert np.array_equal(e.frame, frame_before) and not e.frame.flags.writeable
+    with pytest.raises(ValueError):
+        e.frame[0, 0, 0] = 1
+    moved = ctrl.step("RotateLeft").frame
+    assert not np.array_equal(moved, frame_before)
+    fresh = EmbeddedController(ctrl.scene.name, width=ctrl.width, height=ctrl.height, agentType="deterministic")
+    fresh.step("TeleportFull", x=x, y=AGENT_HEIGHT, z=z, rotation=0, horizon=0, standing=True)
+    assert np.array_equal(fresh.last_event.frame, frame_before)  # a re-render gives the same pixels
 
 
 def test_unknown_action_and_bad_parameter_fail_without_raising(ctrl):

@@ -2,7 +2,8 @@
 
 Geometry and looks are approximations, not RoboTHOR: the floor grid is rebuilt from the
 dataset (every episode start lies on the 0.25 m grid; every shortest path runs through free
-space), everything else is wall, and each target type is placed next to the end points of
+space, and a cell is free where a path passes within half a cell of its centre), everything
+else is wall, and each target type is placed next to the end points of
 its episodes' shortest paths (ends closer than 1 m are one instance). There is no furniture
 and no distractor, and objects take the embedded catalogue's shapes. What this gives: the real
 challenge episodes (start pose, target, shortest-path length for SPL) run offline, with floor
@@ -40,21 +41,23 @@ def scene_episodes(scene: str, dataset_dir: str | Path) -> list:
 
 
 def _mark_path(free: np.ndarray, corners: np.ndarray, ox: float, oz: float) -> None:
-    """Mark the cells a path passes, keeping consecutive cells 4-connected."""
-    for a, b in zip(corners[:-1], corners[1:]):
-        n = max(2, int(np.hypot(*(b - a)) / 0.02) + 2)
-        t = np.linspace(0.0, 1.0, n)[:, None]
-        pts = a + (b - a) * t
-        cells = np.floor((pts - (ox, oz)) / CELL + 0.5).astype(int)  # columns (x), rows (z)
-        prev = None
-        for (j, i), p in zip(cells, pts):
-            if prev is not None and prev[0] != i and prev[1] != j:
-                # a diagonal step: add the corner cell nearer the path, to stay 4-connected
-                options = ((prev[0], j), (i, prev[1]))
-                d = [np.hypot(ox + b * CELL - p[0], oz + a * CELL - p[1]) for a, b in options]
-                free[options[int(np.argmin(d))]] = True
-            free[i, j] = True
-            prev = (i, j)
+    """Mark the cells whose centre a path passes within half a cell of.
+
+    Shortest paths are taut: they hug the corners of furniture the dataset does not describe,
+    so a cell the path only clips at a corner is mostly furniture; freeing it would open
+    shortcuts. A path through a cell's inscribed circle frees it.
+    """
+    pts = [a + (b - a) * np.linspace(0.0, 1.0, max(2, int(np.hypot(*(b - a)) / 0.02) + 2))[:, None]
+           for a, b in zip(corners[:-1], corners[1:])]
+    if not pts:
+        return
+    pts = np.concatenate(pts)
+    base = np.floor((pts - (ox, oz)) / CELL + 0.5).astype(int)  # columns (x), rows (z)
+    for dj in (-1, 0, 1):
+        for di in (-1, 0, 1):
+            j, i = base[:, 0] + dj, base[:, 1] + di
+            near = np.hypot(ox + j * CELL - pts[:, 0], oz + i * CELL - pts[:, 1]) <= CELL / 2
+            free[i[near], j[near]] = True
 
 
 def approximate_scene(name: str, dataset_dir: str | Path) -> Scene:
