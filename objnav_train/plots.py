@@ -12,6 +12,13 @@ from objnav_data.errors import ObjnavError
 
 PANELS = (("success", "success"), ("spl", "SPL"), ("return", "episode return"), ("episode_length", "episode length"),
           ("loss_value", "value loss"), ("entropy", "policy entropy"))
+# replay runs (objnav-train --source replay): the learner's view, and the val points
+REPLAY_PANELS = {"bc": (("success", "val success"), ("spl", "val SPL"), ("loss_bc", "BC loss"),
+                        ("accuracy", "action accuracy"), ("entropy", "policy entropy"),
+                        ("learner_samples_per_s", "learner samples/s")),
+                 "ppo": (("success", "val success"), ("spl", "val SPL"), ("loss_policy", "policy loss"),
+                         ("clip_fraction", "clip fraction (staleness)"), ("approx_kl", "approx KL to the recording policy"),
+                         ("loss_value", "value loss"))}
 
 
 def rolling(values: np.ndarray, window: int = 64) -> tuple[np.ndarray, np.ndarray]:
@@ -39,19 +46,23 @@ def plot_run(run: str | Path, out: str | Path | None = None, window: int = 64) -
     rows = pq.read_table(metrics).to_pydict()
     val = pq.read_table(run / "val.parquet").to_pydict() if (run / "val.parquet").exists() else None
     x = np.array(rows["env_steps"], dtype=float)
+    replay = "replay_pass" in rows
+    panels = REPLAY_PANELS["bc" if "loss_bc" in rows else "ppo"] if replay else PANELS
     fig, axes = plt.subplots(2, 3, figsize=(15, 7.5), constrained_layout=True)
-    for ax, (key, label) in zip(axes.flat, PANELS):
-        if key not in rows:
+    for ax, (key, label) in zip(axes.flat, panels):
+        has_val = val is not None and key in ("success", "spl")
+        if key not in rows and not has_val:
             ax.axis("off")
             continue
-        v = np.array(rows[key], dtype=float)
-        m, h = rolling(v, window)
-        ax.plot(x, m, color="tab:blue", label=f"train ({window}-update rolling mean)")
-        ax.fill_between(x, m - h, m + h, color="tab:blue", alpha=0.25, label="95% band")
-        if val is not None and key in ("success", "spl"):
+        if key in rows:
+            v = np.array(rows[key], dtype=float)
+            m, h = rolling(v, window)
+            ax.plot(x, m, color="tab:blue", label=f"train ({window}-update rolling mean)")
+            ax.fill_between(x, m - h, m + h, color="tab:blue", alpha=0.25, label="95% band")
+        if has_val:
             ax.plot(val["env_steps"], val[key], "o-", color="tab:orange", label="val (checkpoints)")
         ax.set_title(label)
-        ax.set_xlabel("environment steps")
+        ax.set_xlabel("recorded steps consumed" if replay else "environment steps")
         ax.grid(alpha=0.3)
     axes.flat[0].legend(fontsize=8)
     fig.suptitle(f"training curves: {run.name}")

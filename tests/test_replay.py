@@ -94,6 +94,10 @@ def test_bc_loss_decreases_on_expert_recordings(expert_rec, tmp_path):
     assert last < first - 0.2, (first, last)
     assert rows[-1]["accuracy"] > rows[0]["accuracy"]
     assert (tmp_path / "bc" / "checkpoints" / "latest.pt").exists()
+    from objnav_train.plots import REPLAY_PANELS, plot_run
+
+    assert plot_run(tmp_path / "bc").stat().st_size > 10_000  # learner curves and the val point
+    assert all(key in rows[-1] for key, _ in REPLAY_PANELS["bc"] if key not in ("success", "spl"))
 
 
 def test_replay_resume_is_exact(expert_rec, tmp_path):
