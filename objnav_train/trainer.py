@@ -9,7 +9,6 @@ checkpoint and resumed ends with the same parameters bit for bit as the run left
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
