@@ -72,7 +72,8 @@ def check_features(trainer, directories: tuple[str, ...]) -> None:
 
 
 def train_from_replay(trainer, data: ReplayFiles, resume_state: dict | None = None) -> dict:
-    cfg, agent = trainer.cfg, trainer.agent
+    """The replay loop: updates on whole recorded episodes, metrics, validation, checkpoints."""
+    cfg = trainer.cfg
     if cfg.objective == "ppo":
         if reward_config(cfg.reward).intrinsic:
             raise ObjnavError(f"--objective ppo on {cfg.reward} recordings: prediction-error bonuses come from the "
