@@ -97,11 +97,9 @@ def load_agent(target: Path):
 
     from .models import ModelConfig, make_agent
 
-    if target.is_dir():
-        ckpts = target / "checkpoints"
-        path = ckpts / "best.pt" if (ckpts / "best.pt").exists() else ckpts / "latest.pt"
-    else:
-        path = target
+    from .trainer import checkpoint_path
+
+    path = checkpoint_path(target)
     if not path.exists():
         raise ObjnavError(f"{target}: no checkpoint (checkpoints/best.pt or latest.pt)")
     state = torch.load(path, map_location="cpu", weights_only=False)

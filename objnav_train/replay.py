@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -117,14 +118,16 @@ def load_sequence(path: Path, use_features: str | None = None, depth: bool = Fal
                     logp, values, bool(ep.summary and ep.summary["success"]))
 
 
-def inflection_weights(actions: np.ndarray, coefficient: float) -> np.ndarray:
-    """`coefficient` where the action differs from the previous one (and at the first step, which
-    has none to repeat), 1 elsewhere (inflection weighting, Wijmans et al. 2019)."""
-    w = np.ones(len(actions), np.float32)
+def inflection_points(actions: np.ndarray) -> np.ndarray:
+    """Steps whose action differs from the previous one, and the first step (none to repeat)."""
     change = np.ones(len(actions), bool)
     change[1:] = actions[1:] != actions[:-1]
-    w[change] = coefficient
-    return w
+    return change
+
+
+def inflection_weights(actions: np.ndarray, coefficient: float) -> np.ndarray:
+    """`coefficient` at inflection points, 1 elsewhere (inflection weighting, Wijmans et al. 2019)."""
+    return np.where(inflection_points(actions), np.float32(coefficient), np.float32(1.0))
 
 
 def inflection_coefficient(files: tuple[Path, ...], log: Callable[[str], None] | None = None) -> tuple[float, int, int]:
@@ -134,7 +137,7 @@ def inflection_coefficient(files: tuple[Path, ...], log: Callable[[str], None] |
         ep = read_episode(path, frames=False)
         a = ep.steps["action"][: ep.n_actions_taken]
         n += len(a)
-        n_i += int(len(a) > 0) + int(np.count_nonzero(a[1:] != a[:-1]))
+        n_i += int(np.count_nonzero(inflection_points(a)))
         if log and (k + 1) % 500 == 0:
             log(f"  counting inflections: {k + 1}/{len(files)} episodes")
     return (n / max(n_i, 1)), n, n_i
@@ -182,8 +185,6 @@ class ReplayStream:
             self._q.put(exc)
 
     def next(self) -> Sequence:
-        import time
-
         t0 = time.perf_counter()
         item = self._q.get()
         self.wait_s += time.perf_counter() - t0

@@ -31,6 +31,7 @@ from objnav_data.rewards import reward_config
 from .config import TrainConfig
 from .ppo import gae, linear_lr
 from .replay import ReplayFiles, ReplayStream, bc_loss, features_dir, inflection_coefficient, load_sequence, pack
+from .trainer import progress_bar
 
 ENV_FIELDS = ("sim", "procedural_scenes", "episodes_per_scene", "width", "height", "n_actions", "max_steps")
 
@@ -138,16 +139,8 @@ def _ppo_step(trainer, batch, seqs) -> dict:
     ppo = trainer.cfg.ppo
     adv, returns = gae(batch.rewards, batch.values[..., 0], batch.dones, torch.zeros(batch.rewards.shape[1]),
                        ppo.gamma, ppo.gae_lambda)
-    st = _BatchStorage(batch)
-    return trainer._ppo_update(st, adv, returns[..., None], mask=batch.mask, seq=batch.rewards.shape[0])
-
-
-class _BatchStorage:
-    """A packed batch seen through the live Storage's attribute names."""
-
-    def __init__(self, b) -> None:
-        self.obs, self.starts, self.hidden, self.actions = b.obs, b.starts, b.hidden, b.actions
-        self.logp, self.values, self.rewards = b.logp, b.values, b.rewards
+    # a PackedBatch carries the live Storage's names (obs, starts, hidden, actions, logp, values, rewards)
+    return trainer._ppo_update(batch, adv, returns[..., None], mask=batch.mask, seq=batch.rewards.shape[0])
 
 
 def _bc_step(trainer, batch) -> dict:
@@ -172,8 +165,7 @@ def _bc_step(trainer, batch) -> dict:
 
 def _progress(trainer, row: dict, t_start: float, samples0: int) -> None:
     rate = (trainer.env_steps - samples0) / max(time.perf_counter() - t_start, 1e-9)
-    frac = trainer.update / trainer.cfg.n_updates
-    bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+    bar = progress_bar(trainer.update / trainer.cfg.n_updates)
     extra = (f"accuracy {row['accuracy']:.3f}" if "accuracy" in row else
              f"clip {row['clip_fraction']:.3f}  kl {row['approx_kl']:.4f}")
     trainer.log(f"[{bar}] update {trainer.update}/{trainer.cfg.n_updates}  {trainer.env_steps} recorded steps  "

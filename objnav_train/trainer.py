@@ -47,6 +47,19 @@ def model_config_for(cfg: TrainConfig) -> ModelConfig:
     return ModelConfig(name=cfg.model, n_actions=cfg.n_actions, value_heads=heads, encoder_weights=cfg.encoder_weights)
 
 
+def checkpoint_path(target: str | Path) -> Path:
+    """A .pt file as given, or a run directory's best checkpoint (else its latest)."""
+    p = Path(target)
+    if p.is_dir():
+        ckpts = p / "checkpoints"
+        p = ckpts / "best.pt" if (ckpts / "best.pt").exists() else ckpts / "latest.pt"
+    return p
+
+
+def progress_bar(frac: float, width: int = 30) -> str:
+    return "#" * int(width * frac) + "-" * (width - int(width * frac))
+
+
 def obs_to_torch(obs: dict) -> dict:
     return {k: torch.as_tensor(np.asarray(v)) for k, v in obs.items()}
 
@@ -169,9 +182,7 @@ class Trainer:
     # ----- the loop -----
     def init_from(self, path: str) -> None:
         """Start from another run's agent weights (a checkpoint file or run directory)."""
-        p = Path(path)
-        p = (p / "checkpoints" / "best.pt" if (p / "checkpoints" / "best.pt").exists() else p / "checkpoints"
-             / "latest.pt") if p.is_dir() else p
+        p = checkpoint_path(path)
         if not p.is_file():
             raise ObjnavError(f"--init {path}: no checkpoint there (a .pt file or a run directory)")
         state = torch.load(p, map_location="cpu", weights_only=False)
@@ -180,6 +191,16 @@ class Trainer:
         except RuntimeError as exc:
             raise ObjnavError(f"--init {path}: its agent does not fit this run's model {self.cfg.model!r} "
                               f"({str(exc).splitlines()[0]})") from None
+
+    def resume_state(self) -> dict:
+        """Load checkpoints/latest.pt into the learner; the checkpoint's dict for the rest."""
+        latest = self.run / "checkpoints" / "latest.pt"
+        if not latest.exists():
+            raise ObjnavError(f"--resume {self.run}: no checkpoints/latest.pt to resume from")
+        state = self.load_checkpoint(latest)
+        self.log(f"resumed {self.run} at update {self.update} ({self.env_steps} "
+                 f"{'recorded' if self.cfg.source == 'replay' else 'env'} steps)")
+        return state
 
     def train(self, resume: bool = False) -> dict:
         cfg, agent = self.cfg, self.agent
@@ -191,15 +212,11 @@ class Trainer:
             self.init_from(cfg.init)
         envs = self.make_envs()
         try:
-            latest = self.run / "checkpoints" / "latest.pt"
             if resume:
-                if not latest.exists():
-                    raise ObjnavError(f"--resume {self.run}: no checkpoints/latest.pt to resume from")
-                state = self.load_checkpoint(latest)
+                state = self.resume_state()
                 envs.reset(seed=[cfg.seed + k for k in range(cfg.workers)])
                 envs.set_attr("state", state["env_states"])
                 next_obs, next_start, hidden = state["next_obs"], state["next_start"], state["hidden"]
-                self.log(f"resumed {self.run} at update {self.update} ({self.env_steps} env steps)")
             else:
                 obs, infos = envs.reset(seed=[cfg.seed + k for k in range(cfg.workers)])
                 next_obs = obs_to_torch(obs)
@@ -222,14 +239,8 @@ class Trainer:
         save_config(self.cfg, self.run / "config.yaml")
         self.log(f"replay: {len(data.files)} complete episodes, {data.steps} steps, policies {', '.join(data.policies)}"
                  + (f" ({data.skipped} truncated episodes left out)" if data.skipped else ""))
-        state = None
-        if resume:
-            latest = self.run / "checkpoints" / "latest.pt"
-            if not latest.exists():
-                raise ObjnavError(f"--resume {self.run}: no checkpoints/latest.pt to resume from")
-            state = self.load_checkpoint(latest)
-            self.log(f"resumed {self.run} at update {self.update} ({self.env_steps} recorded steps)")
-        elif self.cfg.init:
+        state = self.resume_state() if resume else None
+        if not resume and self.cfg.init:
             self.init_from(self.cfg.init)
         return train_from_replay(self, data, state)
 
@@ -376,8 +387,7 @@ class Trainer:
         succ = np.mean([e["success"] for e in recent]) if recent else float("nan")
         spl = np.mean([e["spl"] for e in recent]) if recent else float("nan")
         rate = (self.env_steps - steps0) / max(time.perf_counter() - t_start, 1e-9)
-        frac = self.update / self.cfg.n_updates
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+        bar = progress_bar(self.update / self.cfg.n_updates)
         self.log(f"[{bar}] update {self.update}/{self.cfg.n_updates}  {self.env_steps} steps  {rate:,.0f} steps/s  "
                  f"success {succ:.2f}  SPL {spl:.2f} (last {len(recent)} episodes)  loss {row['loss_total']:.3f}")
 

@@ -1,16 +1,15 @@
 """Recorder and reader: round trip, index, Rerun decoding, crash safety, bad input, re-simulation."""
 
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from mcap.writer import Writer
 
+from killing import kill_when
 from objnav_data.cli import main as data_main
 from objnav_data.env import make_env
 from objnav_data.policies import ExpertPolicy
@@ -184,29 +183,23 @@ def test_sigkill_mid_episode_then_repair(tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "objnav_data.record_cli", "--out", str(out), "--episodes", "40", "--size", "32",
            "--policy", "expert", "--num-scenes", "1", "--flush-every", "2"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 120
-        first_size = {}  # a .part's size when first seen: its header, flushed at once
-        while time.time() < deadline:
-            done = list((out / "episodes").glob("*.mcap")) if (out / "episodes").exists() else []
-            parts = list((out / "episodes").glob(".*.part")) if (out / "episodes").exists() else []
-            if len(done) >= 3 and parts:
-                try:
-                    size = parts[0].stat().st_size
-                except FileNotFoundError:
-                    continue
-                if size == 0:  # created, header not written yet (a loaded machine can see this)
-                    continue
-                first = first_size.setdefault(parts[0].name, size)
-                if size > first + 6000:  # a few step chunks on top of the header
-                    break
-            time.sleep(0.005)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    first_size = {}  # a .part's size when first seen: its header, flushed at once
+
+    def episode_in_flight() -> bool:
+        done = list((out / "episodes").glob("*.mcap")) if (out / "episodes").exists() else []
+        parts = list((out / "episodes").glob(".*.part")) if (out / "episodes").exists() else []
+        if len(done) < 3 or not parts:
+            return False
+        try:
+            size = parts[0].stat().st_size
+        except FileNotFoundError:
+            return False
+        if size == 0:  # created, header not written yet (a loaded machine can see this)
+            return False
+        first = first_size.setdefault(parts[0].name, size)
+        return size > first + 6000  # a few step chunks on top of the header
+
+    kill_when(cmd, episode_in_flight, timeout=120, poll=0.005)
     complete = sorted((out / "episodes").glob("*.mcap"))
     parts = sorted((out / "episodes").glob(".*.part"))
     assert len(complete) >= 3 and len(parts) == 1

@@ -1,10 +1,6 @@
 """The live PPO trainer: a short run, exact resume after SIGKILL, recording, eval and plot."""
 
-import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
+from killing import kill_when
 from objnav_train.cli import main as train_main
 
 SMALL = ["--workers", "2", "--rollout", "16", "--size", "32", "--checkpoint-every", "1", "--val-episodes", "4",
@@ -69,23 +66,14 @@ def test_resume_after_sigkill_is_exact(tmp_path):
     killed = tmp_path / "killed"
     cmd = [sys.executable, "-m", "objnav_train.cli", "--config", str(cfg), "--out", str(killed), "--steps", "160",
            *SMALL]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 240
-        while time.time() < deadline:
-            metrics = killed / "metrics.parquet"
-            if metrics.exists():
-                try:
-                    if pq.read_table(metrics).num_rows >= 2 and (killed / "checkpoints" / "latest.pt").exists():
-                        break
-                except Exception:
-                    pass
-            time.sleep(0.05)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    def checkpointed() -> bool:
+        try:
+            return (pq.read_table(killed / "metrics.parquet").num_rows >= 2
+                    and (killed / "checkpoints" / "latest.pt").exists())
+        except Exception:  # not written yet, or mid-replace
+            return False
+
+    kill_when(cmd, checkpointed, timeout=240)
     state = torch.load(killed / "checkpoints" / "latest.pt", map_location="cpu", weights_only=False)
     assert 1 <= state["update"] < 5  # killed before the end
     assert train_main(["--resume", str(killed)]) == 0

@@ -259,7 +259,7 @@ def shade(bin_of_pixel, slope, depth_factor, plane_t, plane_kind, px, pz, cam_y,
                 hit_t, kind, e_hit = (bot - cam_y) / s, 3, e
                 break
         if kind == 0:
-            if plane_kind[p] == 1:  # floor: the room's colour, 0.5 m tiles of two shades, grout lines
+            if plane_kind[p] == 1:  # floor: its texture (room colour, tiles, grout lines)
                 hx = px + hit_t * ray_dir[k, 0]
                 hz = pz + hit_t * ray_dir[k, 1]
                 u = min(max(int((hx - gox) * TEX_PER_M), 0), ftex.shape[1] - 1)
