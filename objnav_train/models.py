@@ -13,6 +13,7 @@ Value heads: one, or two (extrinsic, intrinsic) for the RND-style schemes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +36,7 @@ class ModelConfig:
     hidden: int = 512
     goal_dim: int = 32
     encoder_weights: str = "imagenet"  # "imagenet" (local torch cache), a file path, or "random"
+    initial_stop_prob: float = 0.0  # Stop's probability at initialisation (the last action); 0: uniform
 
 
 def resnet18_trunk(weights: str) -> nn.Module:
@@ -110,6 +112,12 @@ class ObjectNavAgent(nn.Module):
         self.value = nn.Linear(cfg.hidden, cfg.value_heads)
         nn.init.orthogonal_(self.policy.weight, 0.01)
         nn.init.zeros_(self.policy.bias)
+        if cfg.initial_stop_prob > 0:
+            if not cfg.initial_stop_prob < 1:
+                raise ObjnavError(f"initial_stop_prob must be in [0, 1), got {cfg.initial_stop_prob}")
+            with torch.no_grad():  # softmax(bias)[Stop] = p with the other actions equally likely
+                p = cfg.initial_stop_prob
+                self.policy.bias[-1] = math.log(p * (cfg.n_actions - 1) / (1 - p))
 
     def initial_hidden(self, n: int) -> torch.Tensor:
         return torch.zeros(1, n, self.cfg.hidden)
@@ -166,15 +174,39 @@ class ObjectNavAgent(nn.Module):
         t, n = starts.shape
         flat = {k: v.reshape(t * n, *v.shape[2:]) for k, v in obs.items()}
         x = self.embed(flat).view(t, n, -1)
-        # one GRU call per run of steps without an episode start (a reset zeroes the state first)
-        cuts = [0] + [k for k in range(1, t) if bool(starts[k].any())] + [t]
-        outs = []
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            hidden = hidden * (1.0 - starts[a]).view(1, n, 1)
-            out, hidden = self.gru(x[a:b], hidden)
-            outs.append(out)
-        h = torch.cat(outs, 0)
+        hidden = hidden * (1.0 - starts[0]).view(1, n, 1)
+        if t == 1 or not bool(starts[1:].any()):
+            h, hidden = self.gru(x, hidden)
+        else:
+            h, hidden = self._gru_segments(x, hidden, starts)
         return self.policy(h), self.value(h), hidden
+
+    def _gru_segments(self, x: torch.Tensor, hidden: torch.Tensor, starts: torch.Tensor):
+        """The GRU over (T, N) steps with resets inside: every episode segment becomes its own packed
+        sequence (zero state, or the carried state for each column's first one), so one GRU call
+        covers them all instead of one call per reset."""
+        t, n = starts.shape
+        begins = starts.bool().clone()
+        begins[0] = True
+        col, t0 = begins.T.nonzero(as_tuple=True)  # segments ordered by column, then time
+        new_col = col[1:] != col[:-1]
+        first = torch.cat([new_col.new_ones(1), new_col])  # each column's first segment
+        last = torch.cat([new_col, new_col.new_ones(1)])  # and its last
+        end = torch.cat([t0[1:], t0.new_full((1,), t)])
+        end[last] = t
+        lengths = end - t0
+        offsets = torch.arange(int(lengths.max()))
+        rows = (t0[None] + offsets[:, None]).clamp_max(t - 1)  # (L, S) time index of each padded step
+        cols = col[None].expand_as(rows)
+        h0 = torch.zeros(1, len(col), hidden.shape[-1], dtype=x.dtype)
+        h0[:, first] = hidden[:, col[first]]
+        packed = nn.utils.rnn.pack_padded_sequence(x[rows, cols], lengths, enforce_sorted=False)
+        out, h_n = self.gru(packed, h0)
+        out, _ = nn.utils.rnn.pad_packed_sequence(out, total_length=len(offsets))
+        valid = offsets[:, None] < lengths[None]
+        h = x.new_empty(t, n, out.shape[-1])
+        h[rows[valid], cols[valid]] = out[valid]
+        return h, h_n[:, last]
 
 
 def make_agent(cfg: ModelConfig) -> ObjectNavAgent:

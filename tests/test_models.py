@@ -51,6 +51,38 @@ def test_sequence_forward_equals_stepwise_with_resets():
     assert torch.allclose(lg, torch.stack(step_logits[3:]), atol=1e-6)
 
 
+def test_segment_gru_matches_step_by_step_with_gradients():
+    """Many resets (several per column, at t=0 too) from a non-zero carried state: outputs, the last
+    state and the gradients equal a step-by-step loop that zeroes the state at each start."""
+    torch.manual_seed(1)
+    agent = make_agent(ModelConfig(name="cnn"))
+    T, N = 12, 4
+    o = obs(T, N, 32)
+    starts = (torch.rand(T, N) < 0.3).float()
+    starts[0, 1] = 1.0
+    starts[:, 3] = 0.0  # one column without a reset
+    h0 = torch.randn(1, N, agent.cfg.hidden)
+
+    def grads(loss):
+        agent.zero_grad()
+        loss.backward()
+        return [p.grad.clone() for p in agent.gru.parameters()]
+
+    lg, v, h_last = agent(o, h0, starts)
+    g_seq = grads(lg.square().sum() + v.sum())
+    h, step_lg, step_v = h0, [], []
+    for t in range(T):
+        lg_t, v_t, h = agent({k: x[t:t + 1] for k, x in o.items()}, h * (1 - starts[t]).view(1, N, 1),
+                             torch.zeros(1, N))
+        step_lg.append(lg_t[0])
+        step_v.append(v_t[0])
+    step_lg, step_v = torch.stack(step_lg), torch.stack(step_v)
+    g_step = grads(step_lg.square().sum() + step_v.sum())
+    assert torch.allclose(lg, step_lg, atol=1e-5) and torch.allclose(v, step_v, atol=1e-5)
+    assert torch.allclose(h_last, h, atol=1e-5)
+    assert all(torch.allclose(a, b, atol=1e-4, rtol=1e-4) for a, b in zip(g_seq, g_step))
+
+
 def test_missing_imagenet_weights_fail_clearly(tmp_path, monkeypatch):
     monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
     with pytest.raises(ObjnavError, match="--encoder-weights"):
@@ -66,3 +98,17 @@ def test_weights_from_a_file(tmp_path):
     torch.save(net.state_dict(), tmp_path / "r18.pth")
     agent = make_agent(ModelConfig(name="rgb-resnet18", encoder_weights=str(tmp_path / "r18.pth")))
     assert torch.equal(agent.encoder[0].weight, net.conv1.weight)
+
+
+@pytest.mark.parametrize("n_actions", [4, 6])
+def test_initial_stop_probability(n_actions):
+    """The initial policy stops with the asked probability and spreads the rest evenly."""
+    torch.manual_seed(0)
+    agent = make_agent(ModelConfig(name="cnn", n_actions=n_actions, initial_stop_prob=0.05))
+    with torch.no_grad():
+        logits, _, _ = agent(obs(3, 2, 32), agent.initial_hidden(2), torch.zeros(3, 2))
+    probs = torch.softmax(logits, -1)
+    assert torch.allclose(probs[..., -1], torch.full((3, 2), 0.05), atol=0.01)
+    assert torch.allclose(probs[..., :-1], torch.full((3, 2, n_actions - 1), 0.95 / (n_actions - 1)), atol=0.02)
+    with pytest.raises(ObjnavError, match="initial_stop_prob"):
+        make_agent(ModelConfig(name="cnn", initial_stop_prob=1.0))
