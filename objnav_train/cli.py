@@ -9,7 +9,7 @@ from pathlib import Path
 
 from objnav_data.errors import ObjnavError
 
-from .config import TrainConfig, config_from_dict, config_to_dict, load_config, with_overrides
+from .config import TrainConfig, config_from_dict, config_to_dict, load_config, with_overrides, with_settings
 
 
 def train_parser() -> argparse.ArgumentParser:
@@ -35,6 +35,11 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-episodes", type=int)
     p.add_argument("--num-minibatches", type=int)
     p.add_argument("--init", help="start from this checkpoint's (or run directory's) agent weights")
+    p.add_argument("--initial-stop-prob", type=float,
+                   help="Stop's probability under the initial policy (default: all actions equally likely)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config field, e.g. --set n_actions=4 --set ppo.entropy_coef=0.02 "
+                        "(repeatable; applied after the flags above)")
     r = p.add_argument_group("replay (--source replay DIR [DIR...])")
     r.add_argument("recordings", nargs="*", metavar="DIR", help="recording directories to train from")
     r.add_argument("--objective", choices=["ppo", "bc"],
@@ -51,7 +56,8 @@ def eval_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="objnav-train eval")
     p.add_argument("target", type=Path, help="a run directory (its best checkpoint, else latest) or a .pt file")
     p.add_argument("--split", default="val", help="val, train, or both (side by side with the gap)")
-    p.add_argument("--episodes", type=int, default=None, help="at most this many episodes per split")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="at most this many episodes per split, spread evenly over its scenes")
     p.add_argument("--record", help="record the evaluation episodes here")
     p.add_argument("--greedy", action="store_true", help="argmax actions instead of sampling")
     p.add_argument("--out", type=Path, help="where to write the tables and the curve (default: RUN/eval)")
@@ -75,9 +81,11 @@ def run_train(argv: list[str]) -> int:
                          dataset_dir=args.dataset_dir, width=args.size, height=args.size,
                          checkpoint_every=args.checkpoint_every, val_every=args.val_every,
                          val_episodes=args.val_episodes, ppo_num_minibatches=args.num_minibatches, init=args.init,
+                         initial_stop_prob=args.initial_stop_prob,
                          replay=tuple(args.recordings) or None, objective=args.objective,
                          inflection_weighting=args.inflection_weighting, replay_batch=args.replay_batch,
                          features=args.features)
+    cfg = with_settings(cfg, args.set)
     if cfg.source == "live" and args.recordings:
         raise ObjnavError(f"recording directories {args.recordings} given with --source live; "
                           "add --source replay to train from them")

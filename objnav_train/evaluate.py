@@ -17,15 +17,25 @@ from objnav_data.env import EnvConfig, make_env
 from objnav_data.task import DIFFICULTIES, TARGET_TYPES
 
 
+def spread_indices(total: int, n: int | None) -> list[int]:
+    """`n` episode indices at even spacing over `total` (all of them when n is None or >= total)."""
+    if n is None or n >= total:
+        return list(range(total))
+    return [int(i) for i in np.floor(np.arange(n) * total / n)]
+
+
 def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed: int = 0, greedy: bool = False,
                    record: str | None = None, log=None) -> dict:
-    """Run the agent over the env's episodes in order (all of them, or the first `episodes`).
+    """Run the agent over the env's episodes (all of them, or `episodes` of them spread evenly).
 
-    Sampling uses its own generator, so evaluating never moves the training run's random state.
+    Episode sets are grouped by scene, so a subset is taken at even spacing over the whole set, never
+    its first scenes only. Sampling uses its own generator, so evaluating never moves the training
+    run's random state.
     """
     env = make_env(env_cfg)
     gen = torch.Generator().manual_seed(seed)
-    n = len(env.episodes) if episodes is None else min(episodes, len(env.episodes))
+    indices = spread_indices(len(env.episodes), episodes)
+    n = len(indices)
     writer = None
     if record:
         from objnav_data.recorder import RecordingWriter
@@ -36,8 +46,8 @@ def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed:
     agent.eval()
     try:
         with torch.no_grad():
-            for k in range(n):
-                obs, info = env.reset(options={"episode_index": k, "noise_seed": seed + k})
+            for k, index in enumerate(indices):
+                obs, info = env.reset(options={"episode_index": index, "noise_seed": seed + index})
                 ep = writer.begin(obs, info, policy="ppo-eval", seq=k) if writer else None
                 start_geo = info["geodesic_distance"]
                 hidden = agent.initial_hidden(1)

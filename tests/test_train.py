@@ -95,3 +95,17 @@ def test_bad_inputs_exit_2(tmp_path, capsys):
     assert "--source replay" in capsys.readouterr().err
     assert train_main(["--resume", str(tmp_path / "nothing")]) == 2
     assert train_main(["eval", str(tmp_path / "nothing")]) == 2
+
+
+def test_evaluation_subsets_spread_over_the_scenes():
+    from objnav_train.config import TrainConfig
+    from objnav_train.evaluate import evaluate_agent, spread_indices
+    from objnav_train.models import ModelConfig, make_agent
+    from objnav_train.trainer import env_config_for
+
+    assert spread_indices(100, 4) == [0, 25, 50, 75]
+    assert spread_indices(3, 5) == spread_indices(3, None) == [0, 1, 2]
+    cfg = TrainConfig(procedural_scenes=2, episodes_per_scene=6, width=32, height=32, max_steps=5)
+    agent = make_agent(ModelConfig(name="cnn"))
+    r = evaluate_agent(agent, env_config_for(cfg, split="val", order="sequential"), episodes=2)
+    assert len({row["scene"] for row in r["rows"]}) == 2  # the first two episodes share a scene
