@@ -42,6 +42,7 @@ class TrainConfig:
     height: int = 64
     n_actions: int = 6
     max_steps: int = 500
+    initial_stop_prob: float = 0.0  # Stop's probability under the initial policy; 0: all actions equally likely
     init: str | None = None  # start from this checkpoint's (or run directory's) agent weights
     # replay (--source replay)
     replay: tuple[str, ...] = ()  # recording directories
@@ -114,3 +115,37 @@ def with_overrides(cfg: TrainConfig, **overrides) -> TrainConfig:
     ppo = {k[4:]: given.pop(k) for k in list(given) if k.startswith("ppo_")}
     cfg = replace(cfg, **given)
     return replace(cfg, ppo=replace(cfg.ppo, **ppo)) if ppo else cfg
+
+
+def with_settings(cfg: TrainConfig, settings: list[str]) -> TrainConfig:
+    """`--set KEY=VALUE` overrides for any config field (`ppo.KEY` for PPO's); VALUE is YAML."""
+    data = config_to_dict(cfg)
+    for item in settings:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ObjnavError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ppo.entropy_coef=0.02")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ObjnavError(f"--set {item!r}: {text!r} is not a YAML value") from None
+        *parents, name = key.split(".")
+        node = data
+        for part in parents:
+            if not isinstance(node.get(part), dict):
+                raise ObjnavError(f"--set {item!r}: {part!r} is not a config section (known: ppo)")
+            node = node[part]
+        if name not in node:
+            raise ObjnavError(f"--set {item!r}: unknown key {key!r}; known: {', '.join(sorted(node))}")
+        old = node[name]
+        if isinstance(old, float) and isinstance(value, str):  # YAML 1.1 reads 1e-4 as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        ok = (old is None or value is None or isinstance(value, type(old))
+              or (isinstance(old, float) and isinstance(value, int) and not isinstance(value, bool))
+              or (isinstance(old, (list, tuple)) and isinstance(value, list)))
+        if not ok or (isinstance(old, (int, float)) and isinstance(value, bool) and not isinstance(old, bool)):
+            raise ObjnavError(f"--set {item!r}: {key} takes a {type(old).__name__}, got {value!r}")
+        node[name] = float(value) if isinstance(old, float) else value
+    return config_from_dict(data)

@@ -44,7 +44,8 @@ def model_config_for(cfg: TrainConfig) -> ModelConfig:
     from objnav_data.rewards import reward_config
 
     heads = 2 if reward_config(cfg.reward).intrinsic else 1
-    return ModelConfig(name=cfg.model, n_actions=cfg.n_actions, value_heads=heads, encoder_weights=cfg.encoder_weights)
+    return ModelConfig(name=cfg.model, n_actions=cfg.n_actions, value_heads=heads, encoder_weights=cfg.encoder_weights,
+                       initial_stop_prob=cfg.initial_stop_prob)
 
 
 def checkpoint_path(target: str | Path) -> Path:
