@@ -16,7 +16,7 @@ from objnav_data.env import make_env
 from objnav_data.policies import RandomPolicy, run_episode
 from objnav_train.cli import load_agent
 from objnav_train.config import TrainConfig
-from objnav_train.evaluate import evaluate_agent
+from objnav_train.evaluate import evaluate_agent, spread_indices
 from objnav_train.plots import plot_run
 from objnav_train.ppo import PPOConfig
 from objnav_train.trainer import Trainer, env_config_for
@@ -28,28 +28,41 @@ def main() -> None:
     ap.add_argument("--out", default="runs/bench-easy")
     ap.add_argument("--reward", default="baseline")
     ap.add_argument("--scenes", type=int, default=24, help="procedural train scenes")
-    ap.add_argument("--episodes", type=int, default=96)
+    ap.add_argument("--episodes", type=int, default=200, help="val episodes for the final comparison")
     ap.add_argument("--epochs", type=int, default=4, help="PPO epochs per update")
     ap.add_argument("--workers", type=int, default=8, help="env worker processes")
     ap.add_argument("--rollout", type=int, default=64, help="steps per worker per update")
     ap.add_argument("--minibatches", type=int, default=4)
     ap.add_argument("--entropy", type=float, default=0.02, help="entropy coefficient")
+    ap.add_argument("--actions", type=int, default=6, choices=(4, 6), help="4: the variant without look actions")
+    ap.add_argument("--norm-adv", action=argparse.BooleanOptionalAction, default=True,
+                    help="advantage normalisation (on for the baseline, off for the study's proposed agents)")
+    ap.add_argument("--initial-stop-prob", type=float, default=0.0,
+                    help="Stop's probability under the initial policy (0: all actions equally likely)")
+    ap.add_argument("--gae-lambda", type=float, default=0.95,
+                    help="GAE lambda (1: Monte Carlo returns, unbiased whatever the critic knows)")
+    ap.add_argument("--lr", type=float, default=3e-4, help="initial learning rate (decays linearly to 1%% of it)")
+    ap.add_argument("--init", default=None, help="start from this run's (or checkpoint's) weights, e.g. a BC run")
     args = ap.parse_args()
     cfg = TrainConfig(out=args.out, model="cnn", reward=args.reward, steps=args.steps, workers=args.workers,
-                      rollout=args.rollout,
+                      rollout=args.rollout, n_actions=args.actions, init=args.init,
+                      initial_stop_prob=args.initial_stop_prob,
                       width=64, height=64, difficulties=("easy",), procedural_scenes=args.scenes, episodes_per_scene=48,
-                      checkpoint_every=20, val_every=50, val_episodes=48, max_steps=200,
-                      ppo=PPOConfig(num_minibatches=args.minibatches, seq_len=64, epochs=args.epochs,
-                                    entropy_coef=args.entropy, normalize_advantages=True))
+                      checkpoint_every=20, val_every=50, val_episodes=96, max_steps=200,
+                      ppo=PPOConfig(lr=args.lr, gae_lambda=args.gae_lambda, lr_end=args.lr / 100, num_minibatches=args.minibatches, seq_len=64, epochs=args.epochs,
+                                    entropy_coef=args.entropy, normalize_advantages=args.norm_adv))
     Trainer(cfg).train()
     val = env_config_for(cfg, split="val", order="sequential")
     agent, _, _ = load_agent(Path(args.out))
     ours = evaluate_agent(agent, val, episodes=args.episodes, seed=4242)
     env = make_env(val)
-    rand = [run_episode(env, RandomPolicy(seed=1), options={"episode_index": k}) for k in
-            range(min(args.episodes, len(env.episodes)))]
-    print(f"val easy episodes: trained cnn success {ours['success']:.3f} (SPL {ours['spl']:.3f}) over "
-          f"{ours['episodes']}; uniform random success {np.mean([r['success'] for r in rand]):.3f} over {len(rand)}")
+    indices = spread_indices(len(env.episodes), args.episodes)
+    rand = [run_episode(env, RandomPolicy(seed=1), options={"episode_index": k, "noise_seed": 4242 + k})
+            for k in indices]
+    stop = [run_episode(env, lambda e: e.action_names.index("Stop"), options={"episode_index": k}) for k in indices]
+    print(f"val easy episodes ({len(indices)} of {len(env.episodes)}, spread over the scenes): trained cnn success "
+          f"{ours['success']:.3f} (SPL {ours['spl']:.3f}); uniform random {np.mean([r['success'] for r in rand]):.3f}; "
+          f"Stop at once {np.mean([r['success'] for r in stop]):.3f}")
     print(f"curves: {plot_run(args.out)}")
 
 
