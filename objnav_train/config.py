@@ -136,16 +136,28 @@ def with_settings(cfg: TrainConfig, settings: list[str]) -> TrainConfig:
             node = node[part]
         if name not in node:
             raise ObjnavError(f"--set {item!r}: unknown key {key!r}; known: {', '.join(sorted(node))}")
-        old = node[name]
-        if isinstance(old, float) and isinstance(value, str):  # YAML 1.1 reads 1e-4 as a string
-            try:
-                value = float(value)
-            except ValueError:
-                pass
-        ok = (old is None or value is None or isinstance(value, type(old))
-              or (isinstance(old, float) and isinstance(value, int) and not isinstance(value, bool))
-              or (isinstance(old, (list, tuple)) and isinstance(value, list)))
-        if not ok or (isinstance(old, (int, float)) and isinstance(value, bool) and not isinstance(old, bool)):
-            raise ObjnavError(f"--set {item!r}: {key} takes a {type(old).__name__}, got {value!r}")
-        node[name] = float(value) if isinstance(old, float) else value
+        node[name] = _typed(item, key, node[name], value)
     return config_from_dict(data)
+
+
+def _typed(item: str, key: str, old, value):
+    """`value` as the type of the field's current value `old`, or a clear error."""
+    if isinstance(old, float) and isinstance(value, str):  # YAML 1.1 reads 1e-4 as a string
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    if old is None or value is None:
+        return value
+    if isinstance(old, bool):
+        valid = isinstance(value, bool)
+    elif isinstance(old, (int, float)):
+        valid = isinstance(value, (int, float)) and not isinstance(value, bool) \
+            and (isinstance(old, float) or isinstance(value, int))
+    elif isinstance(old, (list, tuple)):
+        valid = isinstance(value, list)
+    else:
+        valid = isinstance(value, type(old))
+    if not valid:
+        raise ObjnavError(f"--set {item!r}: {key} takes a {type(old).__name__}, got {value!r}")
+    return float(value) if isinstance(old, float) else value

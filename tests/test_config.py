@@ -24,6 +24,8 @@ def test_set_overrides_any_field_with_its_type():
     ("steps.x=1", "not a config section"),
     ("steps=many", "takes a int"),
     ("ppo.lr=true", "takes a float"),
+    ("workers=2.5", "takes a int"),
+    ("ppo.normalize_advantages=1", "takes a bool"),
     ("workers=[1, 2", "not a YAML value"),
 ])
 def test_set_rejects_bad_items(item, message):
