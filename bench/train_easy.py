@@ -22,6 +22,12 @@ from objnav_train.ppo import PPOConfig
 from objnav_train.trainer import Trainer, env_config_for
 
 
+def easy_setup(reward: str, scenes: int = 24, n_actions: int = 6, **run) -> TrainConfig:
+    """The bench's task: the `cnn` at 64x64 on easy episodes of procedural scenes, at most 200 steps."""
+    return TrainConfig(model="cnn", reward=reward, n_actions=n_actions, width=64, height=64, difficulties=("easy",),
+                       procedural_scenes=scenes, episodes_per_scene=48, max_steps=200, **run)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=300_000)
@@ -44,13 +50,12 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=3e-4, help="initial learning rate (decays linearly to 1%% of it)")
     ap.add_argument("--init", default=None, help="start from this run's (or checkpoint's) weights, e.g. a BC run")
     args = ap.parse_args()
-    cfg = TrainConfig(out=args.out, model="cnn", reward=args.reward, steps=args.steps, workers=args.workers,
-                      rollout=args.rollout, n_actions=args.actions, init=args.init,
-                      initial_stop_prob=args.initial_stop_prob,
-                      width=64, height=64, difficulties=("easy",), procedural_scenes=args.scenes, episodes_per_scene=48,
-                      checkpoint_every=20, val_every=50, val_episodes=96, max_steps=200,
-                      ppo=PPOConfig(lr=args.lr, gae_lambda=args.gae_lambda, lr_end=args.lr / 100, num_minibatches=args.minibatches, seq_len=64, epochs=args.epochs,
-                                    entropy_coef=args.entropy, normalize_advantages=args.norm_adv))
+    cfg = easy_setup(reward=args.reward, scenes=args.scenes, n_actions=args.actions,
+                     out=args.out, steps=args.steps, workers=args.workers, rollout=args.rollout, init=args.init,
+                     initial_stop_prob=args.initial_stop_prob, checkpoint_every=20, val_every=50, val_episodes=96,
+                     ppo=PPOConfig(lr=args.lr, lr_end=args.lr / 100, gae_lambda=args.gae_lambda,
+                                   num_minibatches=args.minibatches, seq_len=64, epochs=args.epochs,
+                                   entropy_coef=args.entropy, normalize_advantages=args.norm_adv))
     Trainer(cfg).train()
     val = env_config_for(cfg, split="val", order="sequential")
     agent, _, _ = load_agent(Path(args.out))
