@@ -32,6 +32,7 @@ class PPOConfig:
     gamma_intrinsic: float = 0.99
     beta_extrinsic: float = 1.0
     beta_intrinsic: float = 0.1
+    critic_warmup: int = 0  # first updates that train only the value head(s), the actor frozen (PIRLNav)
 
 
 def linear_lr(update: int, n_updates: int, lr: float, lr_end: float) -> float:

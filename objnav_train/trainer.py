@@ -113,6 +113,7 @@ class Trainer:
         self.mcfg = model_config_for(cfg)
         self.agent = make_agent(self.mcfg)
         params = [p for p in self.agent.parameters() if p.requires_grad]
+        self.actor_params = [p for n, p in self.agent.named_parameters() if p.requires_grad and not n.startswith("value.")]
         self.reward_cfg = reward_config(cfg.reward)
         self.rnd = self.normalizer = self.ngu = None
         if self.reward_cfg.intrinsic:
@@ -329,6 +330,9 @@ class Trainer:
         seq = seq or cfg.seq_len or T
         sums: dict[str, float] = {}
         count = 0
+        warmup = self.update < cfg.critic_warmup  # the critic catches up with a pretrained actor first
+        for p in self.actor_params:
+            p.requires_grad_(not warmup)
         for _ in range(cfg.epochs):
             for batch in sequence_minibatches(T, N, seq, cfg.num_minibatches, self.np_rng):
                 envs = torch.tensor([e for e, _ in batch])
@@ -349,7 +353,7 @@ class Trainer:
                         a = (a - mu) / (masked_mean((a - mu) ** 2, m).sqrt() + 1e-8)
                 out = ppo_losses(dist.log_prob(st.actions[steps, cols]), st.logp[steps, cols], a,
                                  values, st.values[steps, cols], returns[steps, cols], dist.entropy(), cfg, m)
-                loss = out["total"]
+                loss = cfg.value_coef * out["value"] if warmup else out["total"]
                 if self.rnd is not None:  # the predictor learns the target on this minibatch's frames
                     rgb = obs["rgb"].reshape(-1, *obs["rgb"].shape[2:])
                     out["rnd"] = self.rnd.error(agent.features(rgb)).mean()

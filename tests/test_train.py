@@ -109,3 +109,21 @@ def test_evaluation_subsets_spread_over_the_scenes():
     agent = make_agent(ModelConfig(name="cnn"))
     r = evaluate_agent(agent, env_config_for(cfg, split="val", order="sequential"), episodes=2)
     assert len({row["scene"] for row in r["rows"]}) == 2  # the first two episodes share a scene
+
+
+def test_critic_warmup_trains_only_the_value_head(tmp_path):
+    from objnav_train.config import load_config
+    from objnav_train.trainer import Trainer
+
+    cfg = _config(tmp_path)
+    warm = tmp_path / "warm"  # 2 updates, both warm-up
+    assert train_main(["--config", str(cfg), "--out", str(warm), "--steps", "64", "--set", "ppo.critic_warmup=2",
+                       *SMALL]) == 0
+    start = Trainer(load_config(warm / "config.yaml")).agent.state_dict()  # same seed: the same initial weights
+    after = _params(warm)
+    assert {k for k in start if not torch.equal(start[k], after[k])} == {"value.weight", "value.bias"}
+    past = tmp_path / "past"  # 1 warm-up update, then PPO moves the actor too
+    assert train_main(["--config", str(cfg), "--out", str(past), "--steps", "64", "--set", "ppo.critic_warmup=1",
+                       *SMALL]) == 0
+    changed = {k for k, v in _params(past).items() if not torch.equal(start[k], v)}
+    assert {"policy.weight", "gru.weight_hh_l0", "encoder.net.0.weight"} <= changed
