@@ -49,11 +49,14 @@ def main() -> None:
                     help="GAE lambda (1: Monte Carlo returns, unbiased whatever the critic knows)")
     ap.add_argument("--lr", type=float, default=3e-4, help="initial learning rate (decays linearly to 1%% of it)")
     ap.add_argument("--init", default=None, help="start from this run's (or checkpoint's) weights, e.g. a BC run")
+    ap.add_argument("--init-encoder", default=None, help="take only the encoder's weights from this run")
+    ap.add_argument("--freeze-encoder", action="store_true", help="keep the encoder fixed (with --init-encoder)")
     ap.add_argument("--critic-warmup", type=int, default=0,
                     help="first updates that train only the value head (for --init from a BC run, as PIRLNav)")
     args = ap.parse_args()
     cfg = easy_setup(reward=args.reward, scenes=args.scenes, n_actions=args.actions,
                      out=args.out, steps=args.steps, workers=args.workers, rollout=args.rollout, init=args.init,
+                     init_encoder=args.init_encoder, freeze_encoder=args.freeze_encoder,
                      initial_stop_prob=args.initial_stop_prob, checkpoint_every=20, val_every=50, val_episodes=96,
                      ppo=PPOConfig(lr=args.lr, lr_end=args.lr / 100, gae_lambda=args.gae_lambda,
                                    num_minibatches=args.minibatches, seq_len=64, epochs=args.epochs,

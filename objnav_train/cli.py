@@ -35,6 +35,9 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-episodes", type=int)
     p.add_argument("--num-minibatches", type=int)
     p.add_argument("--init", help="start from this checkpoint's (or run directory's) agent weights")
+    p.add_argument("--init-encoder", help="take only the encoder's weights from this checkpoint or run directory")
+    p.add_argument("--freeze-encoder", action="store_true", default=None,
+                   help="cnn: keep the encoder fixed (the ResNet18 models always do)")
     p.add_argument("--initial-stop-prob", type=float,
                    help="Stop's probability under the initial policy (default: all actions equally likely)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -81,6 +84,7 @@ def run_train(argv: list[str]) -> int:
                          dataset_dir=args.dataset_dir, width=args.size, height=args.size,
                          checkpoint_every=args.checkpoint_every, val_every=args.val_every,
                          val_episodes=args.val_episodes, ppo_num_minibatches=args.num_minibatches, init=args.init,
+                         init_encoder=args.init_encoder, freeze_encoder=args.freeze_encoder,
                          initial_stop_prob=args.initial_stop_prob,
                          replay=tuple(args.recordings) or None, objective=args.objective,
                          inflection_weighting=args.inflection_weighting, replay_batch=args.replay_batch,

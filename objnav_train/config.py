@@ -44,6 +44,8 @@ class TrainConfig:
     max_steps: int = 500
     initial_stop_prob: float = 0.0  # Stop's probability under the initial policy; 0: all actions equally likely
     init: str | None = None  # start from this checkpoint's (or run directory's) agent weights
+    init_encoder: str | None = None  # take only the encoder's weights from this checkpoint (or run directory)
+    freeze_encoder: bool = False  # cnn: keep the encoder fixed, as the ResNet18 models keep theirs
     # replay (--source replay)
     replay: tuple[str, ...] = ()  # recording directories
     objective: str = "ppo"  # ppo (recorded log-probs and values) | bc (behaviour cloning)

@@ -37,6 +37,7 @@ class ModelConfig:
     goal_dim: int = 32
     encoder_weights: str = "imagenet"  # "imagenet" (local torch cache), a file path, or "random"
     initial_stop_prob: float = 0.0  # Stop's probability at initialisation (the last action); 0: uniform
+    freeze_encoder: bool = False  # cnn: the encoder does not learn (the ResNet18 trunks never do)
 
 
 def resnet18_trunk(weights: str) -> nn.Module:
@@ -94,6 +95,7 @@ class ObjectNavAgent(nn.Module):
         self.goal = nn.Embedding(N_GOALS, cfg.goal_dim)
         if cfg.name == "cnn":
             self.encoder = SmallCNN()
+            self.encoder.requires_grad_(not cfg.freeze_encoder)
             self.rgb_compress = nn.Identity()
         else:
             self.encoder = resnet18_trunk(cfg.encoder_weights)
@@ -132,7 +134,7 @@ class ObjectNavAgent(nn.Module):
 
     def features(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
         """The encoder's output (B, 512, 7, 7) for ResNet models, (B, 32, 7, 7) for the CNN."""
-        if self.cfg.name == "cnn":
+        if self.cfg.name == "cnn" and not self.cfg.freeze_encoder:
             return self.encoder(self._images(rgb))
         with torch.no_grad():
             return self.encoder(self._images(rgb))

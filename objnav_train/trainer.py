@@ -45,7 +45,7 @@ def model_config_for(cfg: TrainConfig) -> ModelConfig:
 
     heads = 2 if reward_config(cfg.reward).intrinsic else 1
     return ModelConfig(name=cfg.model, n_actions=cfg.n_actions, value_heads=heads, encoder_weights=cfg.encoder_weights,
-                       initial_stop_prob=cfg.initial_stop_prob)
+                       initial_stop_prob=cfg.initial_stop_prob, freeze_encoder=cfg.freeze_encoder)
 
 
 def checkpoint_path(target: str | Path) -> Path:
@@ -182,17 +182,28 @@ class Trainer:
         return state
 
     # ----- the loop -----
-    def init_from(self, path: str) -> None:
-        """Start from another run's agent weights (a checkpoint file or run directory)."""
+    def init_from(self, path: str, encoder_only: bool = False) -> None:
+        """Start from another run's agent weights (a checkpoint file or run directory), or only its encoder's."""
+        flag = "init_encoder" if encoder_only else "--init"
         p = checkpoint_path(path)
         if not p.is_file():
-            raise ObjnavError(f"--init {path}: no checkpoint there (a .pt file or a run directory)")
-        state = torch.load(p, map_location="cpu", weights_only=False)
+            raise ObjnavError(f"{flag} {path}: no checkpoint there (a .pt file or a run directory)")
+        state = torch.load(p, map_location="cpu", weights_only=False)["agent"]
+        target = self.agent.encoder if encoder_only else self.agent
+        if encoder_only:
+            state = {k.removeprefix("encoder."): v for k, v in state.items() if k.startswith("encoder.")}
         try:
-            self.agent.load_state_dict(state["agent"])
+            target.load_state_dict(state)
         except RuntimeError as exc:
-            raise ObjnavError(f"--init {path}: its agent does not fit this run's model {self.cfg.model!r} "
-                              f"({str(exc).splitlines()[0]})") from None
+            raise ObjnavError(f"{flag} {path}: its {'encoder' if encoder_only else 'agent'} does not fit this "
+                              f"run's model {self.cfg.model!r} ({str(exc).splitlines()[0]})") from None
+
+    def init_weights(self) -> None:
+        """The starting weights a fresh run takes from other runs (`init`, then `init_encoder`)."""
+        if self.cfg.init:
+            self.init_from(self.cfg.init)
+        if self.cfg.init_encoder:
+            self.init_from(self.cfg.init_encoder, encoder_only=True)
 
     def resume_state(self) -> dict:
         """Load checkpoints/latest.pt into the learner; the checkpoint's dict for the rest."""
@@ -210,8 +221,8 @@ class Trainer:
             return self._train_replay(resume)
         self.run.mkdir(parents=True, exist_ok=True)
         save_config(cfg, self.run / "config.yaml")
-        if cfg.init and not resume:
-            self.init_from(cfg.init)
+        if not resume:
+            self.init_weights()
         envs = self.make_envs()
         try:
             if resume:
@@ -242,8 +253,8 @@ class Trainer:
         self.log(f"replay: {len(data.files)} complete episodes, {data.steps} steps, policies {', '.join(data.policies)}"
                  + (f" ({data.skipped} truncated episodes left out)" if data.skipped else ""))
         state = self.resume_state() if resume else None
-        if not resume and self.cfg.init:
-            self.init_from(self.cfg.init)
+        if not resume:
+            self.init_weights()
         return train_from_replay(self, data, state)
 
     def _loop(self, envs, next_obs, next_start, hidden) -> dict:

@@ -127,3 +127,24 @@ def test_critic_warmup_trains_only_the_value_head(tmp_path):
                        *SMALL]) == 0
     changed = {k for k, v in _params(past).items() if not torch.equal(start[k], v)}
     assert {"policy.weight", "gru.weight_hh_l0", "encoder.net.0.weight"} <= changed
+
+
+def test_encoder_taken_from_another_run_and_frozen(tmp_path):
+    from objnav_train.config import load_config
+    from objnav_train.trainer import Trainer
+
+    cfg = _config(tmp_path)
+    source = tmp_path / "source"
+    assert train_main(["--config", str(cfg), "--out", str(source), "--steps", "32", *SMALL[:-1], "3"]) == 0
+    frozen = tmp_path / "frozen"
+    assert train_main(["--config", str(cfg), "--out", str(frozen), "--steps", "64", "--init-encoder", str(source),
+                       "--freeze-encoder", *SMALL]) == 0
+    start = Trainer(load_config(frozen / "config.yaml")).agent.state_dict()  # fresh weights of seed 7
+    src, after = _params(source), _params(frozen)
+    encoder = {k for k in after if k.startswith("encoder.")}
+    assert encoder and all(torch.equal(after[k], src[k]) for k in encoder)  # taken over, then unchanged
+    assert not torch.equal(src["encoder.net.0.weight"], start["encoder.net.0.weight"])
+    for k in ("gru.weight_hh_l0", "policy.weight", "goal.weight"):  # the rest starts fresh and learns
+        assert not torch.equal(after[k], start[k]) and not torch.equal(after[k], src[k]), k
+    assert train_main(["--config", str(cfg), "--out", str(tmp_path / "x"), "--steps", "32",
+                       "--init-encoder", str(tmp_path / "nowhere"), *SMALL]) == 2
