@@ -2,7 +2,11 @@
 against the uniform random policy (issue acceptance: clearly higher than random).
 
 Run: .venv/bin/python bench/train_easy.py [--steps 300000] [--out runs/bench-easy] [--reward baseline] [--scenes 24]
-Prints the two success rates and writes the training curves PNG into the run directory.
+Prints the success rates (and, with --init, that of the starting checkpoint on the same episodes) and
+writes the training curves PNG into the run directory. PPO from a behaviour-cloned agent, critic first
+(the BC agent from `bench/train_bc.py --out runs/bench-bc-easy --steps 180000`):
+  .venv/bin/python bench/train_easy.py --out runs/pirl --init runs/bench-bc-easy/run --critic-warmup 20 \
+      --lr 1e-4 --entropy 0.01 --scenes 64 --rollout 128 --steps 250000
 """
 
 from __future__ import annotations
@@ -71,9 +75,13 @@ def main() -> None:
     rand = [run_episode(env, RandomPolicy(seed=1), options={"episode_index": k, "noise_seed": 4242 + k})
             for k in indices]
     stop = [run_episode(env, lambda e: e.action_names.index("Stop"), options={"episode_index": k}) for k in indices]
+    start = ""
+    if args.init:  # what PPO started from, on the same episodes and sampling seed
+        first = evaluate_agent(load_agent(Path(args.init))[0], val, episodes=args.episodes, seed=4242)
+        start = f"; the --init start {first['success']:.3f} (SPL {first['spl']:.3f})"
     print(f"val easy episodes ({len(indices)} of {len(env.episodes)}, spread over the scenes): trained cnn success "
-          f"{ours['success']:.3f} (SPL {ours['spl']:.3f}); uniform random {np.mean([r['success'] for r in rand]):.3f}; "
-          f"Stop at once {np.mean([r['success'] for r in stop]):.3f}")
+          f"{ours['success']:.3f} (SPL {ours['spl']:.3f}){start}; uniform random "
+          f"{np.mean([r['success'] for r in rand]):.3f}; Stop at once {np.mean([r['success'] for r in stop]):.3f}")
     print(f"curves: {plot_run(args.out)}")
 
 

@@ -184,7 +184,7 @@ class Trainer:
     # ----- the loop -----
     def init_from(self, path: str, encoder_only: bool = False) -> None:
         """Start from another run's agent weights (a checkpoint file or run directory), or only its encoder's."""
-        flag = "init_encoder" if encoder_only else "--init"
+        flag = "--init-encoder" if encoder_only else "--init"
         p = checkpoint_path(path)
         if not p.is_file():
             raise ObjnavError(f"{flag} {path}: no checkpoint there (a .pt file or a run directory)")
