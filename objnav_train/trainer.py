@@ -188,10 +188,10 @@ class Trainer:
         p = checkpoint_path(path)
         if not p.is_file():
             raise ObjnavError(f"{flag} {path}: no checkpoint there (a .pt file or a run directory)")
-        state = torch.load(p, map_location="cpu", weights_only=False)["agent"]
-        target = self.agent.encoder if encoder_only else self.agent
+        state, target = torch.load(p, map_location="cpu", weights_only=False)["agent"], self.agent
         if encoder_only:
             state = {k.removeprefix("encoder."): v for k, v in state.items() if k.startswith("encoder.")}
+            target = self.agent.encoder
         try:
             target.load_state_dict(state)
         except RuntimeError as exc:
