@@ -134,7 +134,7 @@ class ObjectNavAgent(nn.Module):
 
     def features(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
         """The encoder's output (B, 512, 7, 7) for ResNet models, (B, 32, 7, 7) for the CNN."""
-        if self.cfg.name == "cnn" and not self.cfg.freeze_encoder:
+        if self.cfg.name == "cnn":  # a frozen cnn builds no graph either: its parameters need no grad
             return self.encoder(self._images(rgb))
         with torch.no_grad():
             return self.encoder(self._images(rgb))
