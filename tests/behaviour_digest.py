@@ -1,0 +1,68 @@
+"""Digests of what the toolkit produces for fixed seeds: recorded episodes and trained weights.
+
+`tests/data/behaviour_digests.json` holds the digests the code made before the layout redesign;
+`test_behaviour_digest.py` makes the same recordings and runs again and compares. A recording's
+digest covers every decoded value of every episode (header, each step's scalars, frames, policy
+outputs, visit grids, summary) but not the wall-clock log times; a run's digest covers the final
+parameters bit for bit and every logged loss, but not timings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+
+TIMING_COLUMNS = {"env_steps_per_s", "learner_samples_per_s", "replay_samples_per_s", "replay_wait_fraction"}
+
+
+def _update(h, value) -> None:
+    if isinstance(value, np.ndarray):
+        h.update(str((value.dtype.str, value.shape)).encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    elif isinstance(value, torch.Tensor):
+        _update(h, value.detach().cpu().numpy())
+    else:
+        h.update(json.dumps(value, sort_keys=True, default=str).encode())
+
+
+def recording_digest(directory: Path) -> str:
+    from objnav_data.recording import Recording
+
+    h = hashlib.sha256()
+    rec = Recording(directory)
+    for ep in sorted(rec.episodes(), key=lambda e: e.record_id):
+        _update(h, ep.record_id)
+        _update(h, ep.metadata)
+        _update(h, ep.summary)
+        for name in sorted(ep.steps):
+            if name != "log_time_ns":
+                _update(h, name)
+                _update(h, ep.steps[name])
+        for arr in (ep.frames, ep.depth, ep.action_probs, ep.values):
+            _update(h, arr if arr is not None else "none")
+        for step, counts in ep.visits:
+            _update(h, step)
+            _update(h, counts)
+    return h.hexdigest()
+
+
+def run_digest(run: Path) -> str:
+    h = hashlib.sha256()
+    state = torch.load(run / "checkpoints" / "latest.pt", map_location="cpu", weights_only=False)
+    for k in sorted(state["agent"]):
+        _update(h, k)
+        _update(h, state["agent"][k])
+    if state.get("rnd") is not None:
+        for k in sorted(state["rnd"]):
+            _update(h, state["rnd"][k])
+    for row in pq.read_table(run / "metrics.parquet").to_pylist():
+        _update(h, {k: v for k, v in row.items() if k not in TIMING_COLUMNS})
+    val = run / "val.parquet"
+    if val.exists():
+        _update(h, pq.read_table(val).to_pylist())
+    return h.hexdigest()
