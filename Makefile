@@ -22,7 +22,7 @@ install: $(VENV)/.installed
 install-dev: $(VENV)/.installed-dev
 
 demo: install
-	$(PY) -m objnav_data.demo --out $(OUT)
+	$(PY) -m viewers.demo --out $(OUT)
 
 system-deps:
 	@bash tests/install_system_deps.sh

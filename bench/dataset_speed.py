@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from objnav_data.difficulty import assign, count_table, thresholds
-from objnav_data.episodes import default_dataset_dir, episodes_table, load_split
+from objnav_data.dataset.difficulty import assign, count_table, thresholds
+from objnav_data.dataset.episodes import default_dataset_dir, episodes_table, load_split
 
 
 def main() -> None:

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from objnav_data.env import make_env
-from objnav_data.policies import ExpertPolicy, RandomPolicy
-from objnav_data.recorder import RecorderOptions, RecordingWriter
+from objnav_data.env.policies import ExpertPolicy, RandomPolicy
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 from objnav_data.recording import Recording
 
 

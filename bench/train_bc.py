@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from objnav_data.env import make_env
-from objnav_data.policies import RandomPolicy, run_episode
-from objnav_data.record import RecordConfig, record
+from objnav_data.env.policies import RandomPolicy, run_episode
+from objnav_data.recording.rollouts import RecordConfig, record
 from objnav_train.cli import load_agent
 from objnav_train.config import TrainConfig
 from objnav_train.evaluate import evaluate_agent

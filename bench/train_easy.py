@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from objnav_data.env import make_env
-from objnav_data.policies import RandomPolicy, run_episode
+from objnav_data.env.policies import RandomPolicy, run_episode
 from objnav_train.cli import load_agent
 from objnav_train.config import TrainConfig
 from objnav_train.evaluate import evaluate_agent, spread_indices

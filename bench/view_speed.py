@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from objnav_data.env import make_env
-from objnav_data.recorder import RecorderOptions, RecordingWriter
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 from viewers.cli import save_rrd
 
 

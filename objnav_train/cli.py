@@ -9,7 +9,7 @@ from pathlib import Path
 
 from objnav_data.errors import ObjnavError
 
-from .config import TrainConfig, config_from_dict, config_to_dict, load_config, with_overrides, with_settings
+from objnav_train.config import TrainConfig, config_from_dict, config_to_dict, load_config, with_overrides, with_settings
 
 
 def train_parser() -> argparse.ArgumentParser:
@@ -69,7 +69,7 @@ def eval_parser() -> argparse.ArgumentParser:
 
 def run_train(argv: list[str]) -> int:
     args = train_parser().parse_args(argv)
-    from .trainer import Trainer
+    from objnav_train.trainer import Trainer
 
     if args.resume:
         path = args.resume / "config.yaml"
@@ -107,9 +107,9 @@ def run_train(argv: list[str]) -> int:
 def load_agent(target: Path):
     import torch
 
-    from .models import ModelConfig, make_agent
+    from objnav_train.models import ModelConfig, make_agent
 
-    from .trainer import checkpoint_path
+    from objnav_train.trainer import checkpoint_path
 
     path = checkpoint_path(target)
     if not path.exists():
@@ -123,8 +123,8 @@ def load_agent(target: Path):
 
 def run_eval(argv: list[str]) -> int:
     args = eval_parser().parse_args(argv)
-    from .evaluate import breakdown_table, evaluate_agent, format_table, write_eval
-    from .trainer import env_config_for
+    from objnav_train.evaluate import breakdown_table, evaluate_agent, format_table, write_eval
+    from objnav_train.trainer import env_config_for
 
     agent, cfg, path = load_agent(args.target)
     splits = ["train", "val"] if args.split == "both" else [args.split]
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         if argv and argv[0] == "eval":
             return run_eval(argv[1:])
         if argv and argv[0] == "plot":
-            from .plots import plot_run
+            from objnav_train.plots import plot_run
 
             p = argparse.ArgumentParser(prog="objnav-train plot")
             p.add_argument("run", type=Path)

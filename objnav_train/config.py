@@ -10,7 +10,7 @@ import yaml
 
 from objnav_data.errors import ObjnavError
 
-from .ppo import PPOConfig
+from objnav_train.ppo import PPOConfig
 
 
 @dataclass(frozen=True)

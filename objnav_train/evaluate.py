@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import torch
 
 from objnav_data.env import EnvConfig, make_env
-from objnav_data.task import DIFFICULTIES, TARGET_TYPES
+from objnav_data.dataset.task import DIFFICULTIES, TARGET_TYPES
 
 
 def spread_indices(total: int, n: int | None) -> list[int]:
@@ -38,7 +38,7 @@ def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed:
     n = len(indices)
     writer = None
     if record:
-        from objnav_data.recorder import RecordingWriter
+        from objnav_data.recording.writer import RecordingWriter
 
         writer = RecordingWriter(record, meta={"evaluation": True})
     rows = []

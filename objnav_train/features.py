@@ -21,7 +21,7 @@ import torch
 from objnav_data.errors import ObjnavError
 from objnav_data.recording import Recording, read_episode
 
-from .models import ModelConfig, make_agent
+from objnav_train.models import ModelConfig, make_agent
 
 FROZEN = ("rgb-resnet18", "rgbd-resnet18")
 DTYPE = np.float16

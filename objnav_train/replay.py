@@ -22,7 +22,7 @@ import torch
 
 from objnav_data.errors import ObjnavError
 from objnav_data.recording import Recording, RecordingError, read_episode, read_header
-from objnav_data.task import TARGET_INDEX
+from objnav_data.dataset.task import TARGET_INDEX
 
 FEATURES_DIR = "features"
 

@@ -26,12 +26,12 @@ import numpy as np
 import torch
 
 from objnav_data.errors import ObjnavError
-from objnav_data.rewards import reward_config
+from objnav_data.env.rewards import reward_config
 
-from .config import TrainConfig
-from .ppo import gae, linear_lr
-from .replay import ReplayFiles, ReplayStream, bc_loss, features_dir, inflection_coefficient, load_sequence, pack
-from .trainer import progress_bar
+from objnav_train.config import TrainConfig
+from objnav_train.ppo import gae, linear_lr
+from objnav_train.replay import ReplayFiles, ReplayStream, bc_loss, features_dir, inflection_coefficient, load_sequence, pack
+from objnav_train.trainer import progress_bar
 
 ENV_FIELDS = ("sim", "procedural_scenes", "episodes_per_scene", "width", "height", "n_actions", "max_steps")
 
@@ -56,7 +56,7 @@ def replay_config(cfg: TrainConfig, data: ReplayFiles) -> TrainConfig:
 
 def check_features(trainer, directories: tuple[str, ...]) -> None:
     """Stored features must come from this run's frozen encoder."""
-    from .features import encoder_digest, read_features_meta
+    from objnav_train.features import encoder_digest, read_features_meta
 
     cfg = trainer.cfg
     if cfg.model == "cnn":

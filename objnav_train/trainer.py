@@ -24,12 +24,12 @@ from torch.distributions import Categorical
 
 from objnav_data.env import EnvConfig, EnvFactory, env_config
 from objnav_data.errors import ObjnavError
-from objnav_data.rewards import intrinsic_reward, reward_config
+from objnav_data.env.rewards import intrinsic_reward, reward_config
 
-from .config import TrainConfig, config_to_dict, save_config
-from .models import ModelConfig, make_agent
-from .ppo import gae, linear_lr, masked_mean, ppo_losses, sequence_minibatches, two_stream_advantages
-from .rnd import RND, IntrinsicNormalizer, NGUAlpha
+from objnav_train.config import TrainConfig, config_to_dict, save_config
+from objnav_train.models import ModelConfig, make_agent
+from objnav_train.ppo import gae, linear_lr, masked_mean, ppo_losses, sequence_minibatches, two_stream_advantages
+from objnav_train.rnd import RND, IntrinsicNormalizer, NGUAlpha
 
 
 def env_config_for(cfg: TrainConfig, split: str | None = None, order: str = "random") -> EnvConfig:
@@ -41,7 +41,7 @@ def env_config_for(cfg: TrainConfig, split: str | None = None, order: str = "ran
 
 
 def model_config_for(cfg: TrainConfig) -> ModelConfig:
-    from objnav_data.rewards import reward_config
+    from objnav_data.env.rewards import reward_config
 
     heads = 2 if reward_config(cfg.reward).intrinsic else 1
     return ModelConfig(name=cfg.model, n_actions=cfg.n_actions, value_heads=heads, encoder_weights=cfg.encoder_weights,
@@ -99,8 +99,8 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, log=print) -> None:
         self.replay_data = None
         if cfg.source == "replay":  # the env fields (frame size, scenes...) come from the recordings
-            from .replay import replay_files
-            from .replay_train import replay_config
+            from objnav_train.replay import replay_files
+            from objnav_train.replay_train import replay_config
 
             self.replay_data = replay_files(cfg.replay)
             cfg = replay_config(cfg, self.replay_data)
@@ -245,7 +245,7 @@ class Trainer:
                 self.recorder.close()
 
     def _train_replay(self, resume: bool) -> dict:
-        from .replay_train import train_from_replay
+        from objnav_train.replay_train import train_from_replay
 
         data = self.replay_data
         self.run.mkdir(parents=True, exist_ok=True)
@@ -413,7 +413,7 @@ class Trainer:
         os.replace(tmp, self.run / "metrics.parquet")
 
     def _validate(self) -> None:
-        from .evaluate import evaluate_agent
+        from objnav_train.evaluate import evaluate_agent
 
         r = evaluate_agent(self.agent, env_config_for(self.cfg, split=self.cfg.val_split, order="sequential"),
                            episodes=self.cfg.val_episodes, seed=self.cfg.seed + 12345)
@@ -434,7 +434,7 @@ class TrainingRecorder:
     """Writes every rollout step of every worker to a recording, with the policy's outputs."""
 
     def __init__(self, directory: str, cfg: TrainConfig) -> None:
-        from objnav_data.recorder import RecordingWriter
+        from objnav_data.recording.writer import RecordingWriter
 
         self.writer = RecordingWriter(directory, meta={"command": sys.argv, "train_config": config_to_dict(cfg)})
         self.episodes: list = []

@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from objnav_data.cli import main
-from objnav_data.difficulty import assign, count_table, thresholds
-from objnav_data.task import DIFFICULTIES, TARGET_TYPES
+from objnav_data.cli.main import main
+from objnav_data.dataset.difficulty import assign, count_table, thresholds
+from objnav_data.dataset.task import DIFFICULTIES, TARGET_TYPES
 
 from conftest import make_episode, write_split
 

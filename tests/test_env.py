@@ -6,11 +6,11 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import objnav_data.env  # noqa: F401  (registers ObjNav/*)
-from objnav_data.cli import main
+from objnav_data.cli.main import main
 from objnav_data.env import EnvConfig, EnvFactory, make_controller, make_env, spl
 from objnav_data.errors import ObjnavError
-from objnav_data.policies import ExpertPolicy, RandomPolicy, run_episode
-from objnav_data.thor import ThorUnavailable
+from objnav_data.env.policies import ExpertPolicy, RandomPolicy, run_episode
+from objnav_data.env.backends import ThorUnavailable
 
 SMALL = dict(split="val", procedural_scenes=2, episodes_per_scene=12, width=48, height=48)
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from objnav_data.env import ACTIONS_6, make_env
-from objnav_data.task import TARGET_TYPES
+from objnav_data.dataset.task import TARGET_TYPES
 
 INFO_KEYS = {"scene", "episode_id", "target", "position", "rotation", "horizon", "last_action_success",
              "target_visible", "target_seen", "cell", "cell_visits", "cells_visited", "n_grid", "path_length",

@@ -7,10 +7,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from objnav_data.cli import main
-from objnav_data.episodes import episodes_table, load_file, load_split, save_parquet
+from objnav_data.cli.main import main
+from objnav_data.dataset.episodes import episodes_table, load_file, load_split, save_parquet
 from objnav_data.errors import DatasetError
-from objnav_data.task import TARGET_TYPES
+from objnav_data.dataset.task import TARGET_TYPES
 
 from conftest import make_episode, write_split
 

@@ -8,8 +8,8 @@ import threading
 
 import pytest
 
-from objnav_data.cli import main
-from objnav_data.fetch import fetch, manifest, sha256_of, verify
+from objnav_data.cli.main import main
+from objnav_data.dataset.fetch import fetch, manifest, sha256_of, verify
 
 
 class RangeHandler(http.server.SimpleHTTPRequestHandler):

@@ -5,11 +5,11 @@ import math
 
 import numpy as np
 
-from objnav_data.cli import main
-from objnav_data.episodes import load_split
+from objnav_data.cli.main import main
+from objnav_data.dataset.episodes import load_split
 from objnav_data.sim import EmbeddedController
 from objnav_data.sim.procedural import generate_scene
-from objnav_data.task import TARGET_TYPES
+from objnav_data.dataset.task import TARGET_TYPES
 
 
 def test_generate_writes_challenge_format(tmp_path, capsys):

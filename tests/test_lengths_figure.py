@@ -1,6 +1,6 @@
 import numpy as np
 
-from objnav_data.cli import main
+from objnav_data.cli.main import main
 
 
 def test_lengths_png_real_train_val(robothor_dir, tmp_path, capsys):

@@ -10,11 +10,11 @@ import pytest
 from mcap.writer import Writer
 
 from killing import kill_when
-from objnav_data.cli import main as data_main
+from objnav_data.cli.main import main as data_main
 from objnav_data.env import make_env
-from objnav_data.policies import ExpertPolicy
-from objnav_data.record_cli import main as record_main
-from objnav_data.recorder import RecorderOptions, RecordingWriter
+from objnav_data.env.policies import ExpertPolicy
+from objnav_data.cli.record import main as record_main
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 from objnav_data.recording import Recording, RecordingError, read_episode
 
 SIZE = 48
@@ -181,7 +181,7 @@ def test_resimulation_matches(raw_recording):
 
 def test_sigkill_mid_episode_then_repair(tmp_path):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "objnav_data.record_cli", "--out", str(out), "--episodes", "40", "--size", "32",
+    cmd = [sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "40", "--size", "32",
            "--policy", "expert", "--num-scenes", "1", "--flush-every", "2"]
     first_size = {}  # a .part's size when first seen: its header, flushed at once
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch.distributions import Categorical
 
-from objnav_data.record import RecordConfig, record
+from objnav_data.recording.rollouts import RecordConfig, record
 from objnav_train.cli import main as train_main
 from objnav_train.config import TrainConfig
 from objnav_train.replay import (ReplayStream, Sequence, inflection_coefficient, inflection_weights, load_sequence,
@@ -182,7 +182,7 @@ def test_replay_ppo_through_the_cli(policy_rec, tmp_path, capsys):
 
 
 def test_stored_features_replace_the_encoder(tmp_path):
-    from objnav_data.cli import main as data_main
+    from objnav_data.cli.main import main as data_main
     from objnav_train.cli import load_agent
 
     rec = tmp_path / "rec"

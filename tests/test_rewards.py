@@ -4,14 +4,16 @@ import math
 
 import pytest
 
-from objnav_data.rewards import (BREAKDOWN_KEYS, RewardConfig, StepRecord, env_reward, intrinsic_inputs,
+from objnav_data.typed_config import ConfigError
+
+from objnav_data.env.rewards import (BREAKDOWN_KEYS, RewardConfig, RewardInputs, env_reward, intrinsic_inputs,
                                  intrinsic_reward, reward_config, total)
 
 N_GRID = 400
 
 
 def rec(t=0, success=False, visible=False, seen=False, visits=1, new=True, d_geo=0.0, d_explored=0.0):
-    return StepRecord(t, success, visible, seen, visits, new, N_GRID, d_geo, d_explored)
+    return RewardInputs(t, success, visible, seen, visits, new, N_GRID, d_geo, d_explored)
 
 
 def test_every_scheme_has_the_same_breakdown_keys():
@@ -100,7 +102,7 @@ def test_ngu_till_seen_alpha_clipped_and_gated():
 def test_coefficients_overridable_and_unknown_rejected():
     c = reward_config("explore-till-seen-count", r_expl=10.0)
     assert env_reward(c, rec())["explore"] == pytest.approx(10 / N_GRID)
-    with pytest.raises(ValueError, match="unknown reward coefficient"):
+    with pytest.raises(ConfigError, match="unknown reward coefficient"):
         reward_config("sparse", r_sucess=5)
-    with pytest.raises(ValueError, match="unknown reward scheme"):
+    with pytest.raises(ConfigError, match="unknown reward scheme"):
         RewardConfig(scheme="dense")

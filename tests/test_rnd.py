@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from objnav_data.rewards import intrinsic_inputs, intrinsic_reward, reward_config, StepRecord
+from objnav_data.env.rewards import intrinsic_inputs, intrinsic_reward, reward_config, RewardInputs
 from objnav_train.rnd import RND, IntrinsicNormalizer, NGUAlpha, RunningMeanStd
 
 
@@ -39,7 +39,7 @@ def test_ngu_alpha_and_clipping_through_the_hook():
     alpha = ngu(errs)
     assert alpha == pytest.approx(1 + (errs - ngu.stats.mean) / (ngu.stats.std + 1e-8))
     cfg = reward_config("ngu-till-seen")
-    inputs = intrinsic_inputs(cfg, StepRecord(3, False, False, False, 2, False, 100))
+    inputs = intrinsic_inputs(cfg, RewardInputs(3, False, False, False, 2, False, 100))
     rewards = [intrinsic_reward(cfg, inputs, e, a) for e, a in zip(errs, alpha)]
     r_count = 5 / (2 * 100)
     assert min(rewards) == pytest.approx(r_count * 1.0)  # below-average novelty is clipped to alpha 1

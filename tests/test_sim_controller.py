@@ -8,7 +8,7 @@ import yaml
 
 from objnav_data.sim import EmbeddedController, SimulatorError
 from objnav_data.sim.scene import AGENT_HEIGHT
-from objnav_data.task import TARGET_TYPES
+from objnav_data.dataset.task import TARGET_TYPES
 
 from conftest import SHARED_DATASET
 

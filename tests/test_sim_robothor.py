@@ -2,8 +2,8 @@
 
 import pytest
 
-from objnav_data.cli import main
-from objnav_data.episodes import load_file
+from objnav_data.cli.main import main
+from objnav_data.dataset.episodes import load_file
 from objnav_data.sim import EmbeddedController, SimulatorError
 from objnav_data.sim.robothor_check import check_scene
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from objnav_data.record_cli import main as record_main
-from objnav_data.recorder import RecorderOptions, RecordingWriter
+from objnav_data.cli.record import main as record_main
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 from objnav_data.env import make_env
-from objnav_data.policies import ExpertPolicy
+from objnav_data.env.policies import ExpertPolicy
 from viewers.cli import main as view_main, rerun_cli
 
 WEB = Path(__file__).parent / "web"
@@ -106,10 +106,10 @@ def test_truncated_episode_opens_and_says_so(tmp_path, capsys):
     part = next((tmp_path / "cut" / "episodes").glob(".*.part"))
     assert view_main([str(part), "--png", str(tmp_path / "cut.png"), "--save", str(tmp_path / "cut.rrd")]) == 0
     assert (tmp_path / "cut.png").stat().st_size > 10_000 and (tmp_path / "cut.rrd").stat().st_size > 10_000
-    from viewers.episode_rerun import _episode_text
+    from viewers.episode_rerun import episode_text
     from objnav_data.recording import read_episode
 
-    assert "TRUNCATED" in _episode_text(read_episode(part))
+    assert "TRUNCATED" in episode_text(read_episode(part))
 
 
 def test_not_a_recording_is_one_line_exit_2(tmp_path, capsys):

@@ -1,6 +1,6 @@
 import numpy as np
 
-from objnav_data.visit_grid import visit_grid
+from objnav_data.env.visit_grid import visit_grid
 
 
 def test_grid_index_and_nearest_cell():

@@ -58,7 +58,7 @@ def episode_paths(args: argparse.Namespace) -> list[Path]:
 
 
 def _streams(files: list[Path]):
-    from .episode_rerun import blueprint, episode_stream, log_episode
+    from viewers.episode_rerun import blueprint, episode_stream, log_episode
 
     for f in files:  # one episode in memory at a time
         ep = read_episode(f)
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         files = episode_paths(args)
         if args.png:
-            from .episode_png import save_figure
+            from viewers.episode_png import save_figure
 
             episodes = [read_episode(f, frames=False) for f in files]
             print(f"wrote {save_figure(episodes, args.png)} ({len(episodes)} episodes)")

@@ -29,17 +29,6 @@ def _grid_layout(meta: dict) -> tuple[np.ndarray, np.ndarray, tuple[float, float
         float(meta["cell_size"]), (rows, cols)
 
 
-def visit_counts_per_step(ep: RecordedEpisode) -> np.ndarray:
-    """(T + 1, rows, cols) uint16: the episodic visit counts after each step's observation."""
-    meta = ep.metadata
-    cells, ij, _, _, (rows, cols) = _grid_layout(meta)
-    n = len(ep.steps["step"])
-    counts = np.zeros((n, rows * cols), np.uint16)
-    flat = cells[np.clip(ep.steps["cell"].astype(np.int64), 0, len(cells) - 1)]
-    np.add.at(counts, (np.arange(n), flat), 1)
-    return np.cumsum(counts, axis=0, dtype=np.uint16).reshape(n, rows, cols)
-
-
 def visit_colours(counts: np.ndarray) -> np.ndarray:
     """(steps, cells, 3) uint8: plasma by log visit count (1 visit dark blue, the most yellow)."""
     from matplotlib import colormaps
@@ -83,7 +72,7 @@ def blueprint(ep: RecordedEpisode) -> rrb.Blueprint:
     )
 
 
-def _episode_text(ep: RecordedEpisode) -> str:
+def episode_text(ep: RecordedEpisode) -> str:
     m, s = ep.metadata, ep.summary
     lines = [f"# {m['episode_id']}", "",
              f"- scene **{m['scene']}**, target **{m['target']}**, split {m['split']}, difficulty {m['difficulty'] or '-'}",
@@ -125,7 +114,7 @@ def log_episode(ep: RecordedEpisode, stream: rr.RecordingStream) -> None:
         log("/world/map/targets", rr.Points3D([[t["position"]["x"], t["position"]["y"], t["position"]["z"]] for t in targets],
                                           colors=[GOLD] * len(targets), radii=[0.1] * len(targets),
                                           labels=[t["object_type"] for t in targets]), static=True)
-    log("/episode", rr.TextDocument(_episode_text(ep), media_type=rr.MediaType.MARKDOWN), static=True)
+    log("/episode", rr.TextDocument(episode_text(ep), media_type=rr.MediaType.MARKDOWN), static=True)
     if n == 0:
         return
     t = [rr.TimeColumn("step", sequence=np.arange(n)),
@@ -150,7 +139,7 @@ def log_episode(ep: RecordedEpisode, stream: rr.RecordingStream) -> None:
                         columns=[*rr.LineStrips3D.columns(strips=wedges).partition([1] * n),
                                  *rr.LineStrips3D.columns(colors=[(60, 60, 60)] * n, radii=[0.015] * n)])
     # visit counts so far, as a heat map over the visited cells (unvisited ones show the floor)
-    counts = visit_counts_per_step(ep).reshape(n, -1)[:, cells]
+    counts = ep.counts_per_step()  # (n, reachable cells): the env's counts as recorded
     visited = [np.flatnonzero(c) for c in counts]
     heat = visit_colours(counts)
     stream.send_columns("/world/map/visits", indexes=t, columns=[

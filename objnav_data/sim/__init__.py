@@ -1,6 +1,6 @@
 """The embedded ObjectNav simulator: procedural and RoboTHOR-approximate scenes behind an
 AI2-THOR-compatible controller (`EmbeddedController`)."""
 
-from .controller import ACTIONS, EmbeddedController, Event, SimulatorError
+from objnav_data.sim.controller import ACTIONS, EmbeddedController, Event, SimulatorError
 
 __all__ = ["ACTIONS", "EmbeddedController", "Event", "SimulatorError"]

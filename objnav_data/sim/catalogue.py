@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import BOX, CYLINDER, SceneObject, object_id
+from objnav_data.sim.scene import BOX, CYLINDER, SceneObject, object_id
 
 
 @dataclass(frozen=True)

@@ -12,18 +12,18 @@ unknown scenes raise `SimulatorError` (one line).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numba
 import numpy as np
 
-from ..errors import ObjnavError
-from . import planner
-from .navigation import Navigation, build_navigation
-from .render import Renderer, horizontal_fov
-from .scene import AGENT_HEIGHT, Scene
-from .visibility import visibility_points, visible_objects
+from objnav_data.errors import ObjnavError
+from objnav_data.sim import planner
+from objnav_data.sim.navigation import Navigation, build_navigation
+from objnav_data.sim.render import Renderer, horizontal_fov
+from objnav_data.sim.scene import AGENT_HEIGHT, Scene
+from objnav_data.sim.visibility import SceneVisibility, scene_visibility
 
 DEFAULT_SCENE = "Procedural_Train1"
 HORIZON_MIN, HORIZON_MAX = -30.0, 60.0
@@ -50,13 +50,61 @@ class Event:
         return self.frame[..., ::-1]
 
 
+@dataclass(frozen=True)
+class ControllerOptions:
+    """The challenge's `initialize` keys the embedded simulator honours, checked once."""
+
+    width: int = 224
+    height: int = 224
+    gridSize: float = 0.25
+    rotateStepDegrees: float = 30.0
+    visibilityDistance: float = 1.0
+    fieldOfView: float = 63.453
+    agentMode: str = "locobot"
+    agentType: str = "stochastic"
+    movementGaussianSigma: float = 0.005
+    rotateGaussianSigma: float = 0.5
+    renderDepthImage: bool = False
+    continuousMode: bool = True
+    snapToGrid: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            _check(isinstance(value, int) and not isinstance(value, bool) and 16 <= value <= 4096,
+                   f"{name} must be an int in [16, 4096], got {value!r}")
+        _check(self.gridSize == 0.25, f"gridSize must be 0.25 (the embedded grid), got {self.gridSize!r}")
+        for name in ("rotateStepDegrees", "visibilityDistance"):
+            value = getattr(self, name)
+            _check(_number(value) and math.isfinite(value) and value > 0, f"{name} must be a positive number, got {value!r}")
+        _check(_number(self.fieldOfView) and 0 < self.fieldOfView < 180,
+               f"fieldOfView must be in (0, 180) degrees, got {self.fieldOfView!r}")
+        _check(self.agentMode == "locobot", f"agentMode must be 'locobot' (the RoboTHOR agent), got {self.agentMode!r}")
+        _check(self.agentType in ("stochastic", "deterministic"),
+               f"agentType must be 'stochastic' or 'deterministic', got {self.agentType!r}")
+        for name in ("movementGaussianSigma", "rotateGaussianSigma"):
+            value = getattr(self, name)
+            _check(_number(value) and value >= 0, f"{name} must be >= 0, got {value!r}")
+        for name in ("renderDepthImage", "continuousMode", "snapToGrid"):
+            _check(isinstance(getattr(self, name), bool), f"{name} must be True or False, got {getattr(self, name)!r}")
+        _check(self.continuousMode, "continuousMode=False is not supported; the challenge uses continuousMode=True")
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check(ok: bool, what: str) -> None:
+    if not ok:
+        raise SimulatorError(f"EmbeddedController: {what}")
+
+
 @dataclass
 class LoadedScene:
     scene: Scene
     nav: Navigation
     renderer: Renderer
-    points: np.ndarray
-    first: np.ndarray
+    visibility: SceneVisibility
     centres: np.ndarray  # (n_obj, 3)
     static_objects: list[dict]
     goal_cache: dict
@@ -70,48 +118,28 @@ def _xyz(x: float, y: float, z: float) -> dict:
 class EmbeddedController:
     """A deterministic, CPU-only ObjectNav simulator speaking AI2-THOR's controller API."""
 
-    def __init__(self, scene: str | None = None, *, width: int = 224, height: int = 224, gridSize: float = 0.25,
-                 rotateStepDegrees: float = 30.0, visibilityDistance: float = 1.0, fieldOfView: float = 63.453,
-                 agentMode: str = "locobot", agentType: str = "stochastic", movementGaussianSigma: float = 0.005,
-                 rotateGaussianSigma: float = 0.5, renderDepthImage: bool = False, continuousMode: bool = True,
-                 snapToGrid: bool = False, seed: int = 0, dataset_dir: str | Path | None = None) -> None:
-        def check(ok: bool, what: str) -> None:
-            if not ok:
-                raise SimulatorError(f"EmbeddedController: {what}")
-
-        for name, value in (("width", width), ("height", height)):
-            check(isinstance(value, int) and not isinstance(value, bool) and 16 <= value <= 4096,
-                  f"{name} must be an int in [16, 4096], got {value!r}")
-        check(gridSize == 0.25, f"gridSize must be 0.25 (the embedded grid), got {gridSize!r}")
-        for name, value in (("rotateStepDegrees", rotateStepDegrees), ("visibilityDistance", visibilityDistance)):
-            check(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-                  and value > 0, f"{name} must be a positive number, got {value!r}")
-        check(isinstance(fieldOfView, (int, float)) and 0 < fieldOfView < 180,
-              f"fieldOfView must be in (0, 180) degrees, got {fieldOfView!r}")
-        check(agentMode == "locobot", f"agentMode must be 'locobot' (the RoboTHOR agent), got {agentMode!r}")
-        check(agentType in ("stochastic", "deterministic"),
-              f"agentType must be 'stochastic' or 'deterministic', got {agentType!r}")
-        for name, value in (("movementGaussianSigma", movementGaussianSigma), ("rotateGaussianSigma", rotateGaussianSigma)):
-            check(isinstance(value, (int, float)) and value >= 0, f"{name} must be >= 0, got {value!r}")
-        for name, value in (("renderDepthImage", renderDepthImage), ("continuousMode", continuousMode),
-                            ("snapToGrid", snapToGrid)):
-            check(isinstance(value, bool), f"{name} must be True or False, got {value!r}")
-        check(continuousMode, "continuousMode=False is not supported; the challenge uses continuousMode=True")
-        check(isinstance(seed, int) and not isinstance(seed, bool), f"seed must be an int, got {seed!r}")
-        self.width, self.height = width, height
-        self.grid_size = gridSize
-        self.rotate_step = float(rotateStepDegrees)
-        self.visibility_distance = float(visibilityDistance)
-        self.fov = float(fieldOfView)
-        self.stochastic = agentType == "stochastic"
-        self.move_sigma = float(movementGaussianSigma)
-        self.rotate_sigma = float(rotateGaussianSigma)
-        self.render_depth = renderDepthImage
-        self.snap_to_grid = snapToGrid
+    def __init__(self, scene: "str | Scene | None" = None, *, seed: int = 0, dataset_dir: str | Path | None = None,
+                 **initialize: object) -> None:
+        known = {f.name for f in fields(ControllerOptions)}
+        unknown = sorted(set(initialize) - known)
+        _check(not unknown, f"unknown initialize key(s) {unknown}; known: {', '.join(sorted(known))}")
+        opts = ControllerOptions(**initialize)
+        _check(isinstance(seed, int) and not isinstance(seed, bool), f"seed must be an int, got {seed!r}")
+        self.options = opts
+        self.width, self.height = opts.width, opts.height
+        self.grid_size = opts.gridSize
+        self.rotate_step = float(opts.rotateStepDegrees)
+        self.visibility_distance = float(opts.visibilityDistance)
+        self.fov = float(opts.fieldOfView)
+        self.stochastic = opts.agentType == "stochastic"
+        self.move_sigma = float(opts.movementGaussianSigma)
+        self.rotate_sigma = float(opts.rotateGaussianSigma)
+        self.render_depth = opts.renderDepthImage
+        self.snap_to_grid = opts.snapToGrid
         self.seed = seed
         self.dataset_dir = Path(dataset_dir) if dataset_dir is not None else None
         self.rng = np.random.default_rng(seed)
-        self._tan_h = math.tan(math.radians(horizontal_fov(self.fov, width, height)) / 2)
+        self._tan_h = math.tan(math.radians(horizontal_fov(self.fov, self.width, self.height)) / 2)
         self._tan_v = math.tan(math.radians(self.fov) / 2)
         self._scenes: dict[str, LoadedScene] = {}
         self._visible = np.zeros(0, bool)
@@ -124,15 +152,15 @@ class EmbeddedController:
         if not isinstance(name, str):
             raise SimulatorError(f"scene must be a name or a Scene, got {name!r}")
         if name.startswith("Procedural_"):
-            from .procedural import generate_scene
+            from objnav_data.sim.procedural import generate_scene
 
             try:
                 return generate_scene(name)
             except ObjnavError as exc:
                 raise SimulatorError(str(exc)) from None
         if name.startswith("FloorPlan_"):
-            from ..episodes import default_dataset_dir
-            from .robothor import approximate_scene
+            from objnav_data.dataset.episodes import default_dataset_dir
+            from objnav_data.sim.robothor import approximate_scene
 
             root = self.dataset_dir or default_dataset_dir()
             if root is None:
@@ -149,12 +177,11 @@ class EmbeddedController:
         else:
             scene = self._build_scene(name)
         nav = build_navigation(scene)
-        points, first = visibility_points(scene)
         centres = np.array([o.position for o in scene.objects], dtype=np.float64).reshape(-1, 3)
         static = [{"objectId": o.object_id, "objectType": o.object_type, "name": o.object_id.replace("|", "_"),
                    "position": _xyz(*o.position), "rotation": _xyz(0, 0, 0)} for o in scene.objects]
         loaded = LoadedScene(scene, nav, Renderer(scene, self.width, self.height, self.fov, self.render_depth),
-                             points, first, centres, static, {}, {})
+                             scene_visibility(scene, centres, self._tan_h, self._tan_v), centres, static, {}, {})
         self._scenes[scene.name] = loaded
         return loaded
 
@@ -213,80 +240,82 @@ class EmbeddedController:
         return self._emit(action, ok, error, ret)
 
     def _dispatch(self, action: object, p: dict) -> tuple[bool, str, object]:
-        def take(*allowed: str) -> None:
-            unknown = set(p) - set(allowed)
-            if unknown:
-                raise ValueError(f"unknown parameter(s) {sorted(unknown)}; {action} takes {list(allowed)}")
+        """(success, error message, actionReturn) of one action, by the handler table."""
+        handler = _HANDLERS.get(action) if isinstance(action, str) else None
+        if handler is None:
+            return False, f"Invalid action: {action!r}; the embedded simulator knows {', '.join(ACTIONS)}", None
+        name, allowed = handler
+        unknown = set(p) - set(allowed)
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {sorted(unknown)}; {action} takes {list(allowed)}")
+        return getattr(self, name)(action, p)
 
-        match action:
-            case "MoveAhead" | "MoveBack" | "MoveLeft" | "MoveRight":
-                take("moveMagnitude", "forceAction")
-                m = _positive(p.get("moveMagnitude", self.grid_size), "moveMagnitude")
-                turn = {"MoveAhead": 0.0, "MoveRight": 90.0, "MoveBack": 180.0, "MoveLeft": 270.0}[action]
-                return self._move(m, turn)
-            case "RotateLeft" | "RotateRight":
-                take("degrees", "forceAction")
-                d = _finite(p.get("degrees", self.rotate_step), "degrees")
-                if self.stochastic:
-                    d += self.rng.normal(0.0, self.rotate_sigma)
-                self.yaw = (self.yaw + (d if action == "RotateRight" else -d)) % 360.0
-                return True, "", None
-            case "LookUp" | "LookDown":
-                take("degrees", "forceAction")
-                d = _finite(p.get("degrees", 30.0), "degrees")
-                h = self.horizon + (d if action == "LookDown" else -d)
-                if h < HORIZON_MIN - 1e-6 or h > HORIZON_MAX + 1e-6:
-                    return False, (f"{action}: camera horizon {h:g} is outside [{HORIZON_MIN:g}, {HORIZON_MAX:g}] "
-                                   "(30 deg up, 60 deg down)"), None
-                self.horizon = h
-                return True, "", None
-            case "TeleportFull" | "Teleport":
-                take("x", "y", "z", "position", "rotation", "horizon", "standing", "forceAction")
-                if "position" in p:
-                    pos = p["position"]
-                    x, z = _finite(pos["x"], "position.x"), _finite(pos["z"], "position.z")
-                else:
-                    x, z = _finite(p["x"], "x"), _finite(p["z"], "z")
-                rot = p.get("rotation", self.yaw)
-                yaw = _finite(rot["y"] if isinstance(rot, dict) else rot, "rotation")
-                horizon = _finite(p.get("horizon", self.horizon), "horizon")
-                if not HORIZON_MIN - 1e-6 <= horizon <= HORIZON_MAX + 1e-6:
-                    return False, f"{action}: horizon {horizon:g} outside [{HORIZON_MIN:g}, {HORIZON_MAX:g}]", None
-                if not self._cur.nav.valid(x, z):
-                    return False, f"{action}: position ({x:.3f}, {z:.3f}) is not a valid agent position", None
-                self.x, self.z, self.yaw, self.horizon = x, z, yaw % 360.0, horizon
-                return True, "", None
-            case "GetReachablePositions":
-                take()
-                return True, "", [_xyz(x, AGENT_HEIGHT, z) for x, z in self._cur.nav.reachable_positions()]
-            case "GetShortestPath":
-                take("objectType", "objectId", "position", "allowedError")
-                start = p.get("position")
-                sx, sz = (self.x, self.z) if start is None else (_finite(start["x"], "x"), _finite(start["z"], "z"))
-                if "objectId" in p:
-                    ids = [o.object_id for o in self.scene.objects]
-                    if p["objectId"] not in ids:
-                        return False, f"GetShortestPath: no object with objectId {p['objectId']!r}", None
-                    key = ("id", p["objectId"])
-                elif "objectType" in p:
-                    if not any(o.object_type == p["objectType"] for o in self.scene.objects):
-                        return False, f"GetShortestPath: no object of type {p['objectType']!r} in the scene", None
-                    key = ("type", p["objectType"])
-                else:
-                    raise ValueError("GetShortestPath needs objectType or objectId")
-                return self._path(key, sx, sz, None)
-            case "GetShortestPathToPoint":
-                take("position", "target", "x", "y", "z", "allowedError")
-                start = p.get("position")
-                sx, sz = (self.x, self.z) if start is None else (_finite(start["x"], "x"), _finite(start["z"], "z"))
-                target = p["target"] if "target" in p else {"x": p["x"], "z": p["z"]}
-                tx, tz = _finite(target["x"], "target.x"), _finite(target["z"], "target.z")
-                return self._path(("point", round(tx, 3), round(tz, 3)), sx, sz, (tx, tz))
-            case "Pass" | "Done":
-                take()
-                return True, "", None
-            case _:
-                return False, f"Invalid action: {action!r}; the embedded simulator knows {', '.join(ACTIONS)}", None
+    def _act_move(self, action: str, p: dict) -> tuple[bool, str, None]:
+        m = _positive(p.get("moveMagnitude", self.grid_size), "moveMagnitude")
+        turn = {"MoveAhead": 0.0, "MoveRight": 90.0, "MoveBack": 180.0, "MoveLeft": 270.0}[action]
+        return self._move(m, turn)
+
+    def _act_rotate(self, action: str, p: dict) -> tuple[bool, str, None]:
+        d = _finite(p.get("degrees", self.rotate_step), "degrees")
+        if self.stochastic:
+            d += self.rng.normal(0.0, self.rotate_sigma)
+        self.yaw = (self.yaw + (d if action == "RotateRight" else -d)) % 360.0
+        return True, "", None
+
+    def _act_look(self, action: str, p: dict) -> tuple[bool, str, None]:
+        d = _finite(p.get("degrees", 30.0), "degrees")
+        h = self.horizon + (d if action == "LookDown" else -d)
+        if h < HORIZON_MIN - 1e-6 or h > HORIZON_MAX + 1e-6:
+            return False, (f"{action}: camera horizon {h:g} is outside [{HORIZON_MIN:g}, {HORIZON_MAX:g}] "
+                           "(30 deg up, 60 deg down)"), None
+        self.horizon = h
+        return True, "", None
+
+    def _act_teleport(self, action: str, p: dict) -> tuple[bool, str, None]:
+        if "position" in p:
+            pos = p["position"]
+            x, z = _finite(pos["x"], "position.x"), _finite(pos["z"], "position.z")
+        else:
+            x, z = _finite(p["x"], "x"), _finite(p["z"], "z")
+        rot = p.get("rotation", self.yaw)
+        yaw = _finite(rot["y"] if isinstance(rot, dict) else rot, "rotation")
+        horizon = _finite(p.get("horizon", self.horizon), "horizon")
+        if not HORIZON_MIN - 1e-6 <= horizon <= HORIZON_MAX + 1e-6:
+            return False, f"{action}: horizon {horizon:g} outside [{HORIZON_MIN:g}, {HORIZON_MAX:g}]", None
+        if not self._cur.nav.valid(x, z):
+            return False, f"{action}: position ({x:.3f}, {z:.3f}) is not a valid agent position", None
+        self.x, self.z, self.yaw, self.horizon = x, z, yaw % 360.0, horizon
+        return True, "", None
+
+    def _act_reachable(self, action: str, p: dict) -> tuple[bool, str, list]:
+        return True, "", [_xyz(x, AGENT_HEIGHT, z) for x, z in self._cur.nav.reachable_positions()]
+
+    def _start_of(self, p: dict) -> tuple[float, float]:
+        start = p.get("position")
+        return (self.x, self.z) if start is None else (_finite(start["x"], "x"), _finite(start["z"], "z"))
+
+    def _act_path_to_object(self, action: str, p: dict) -> tuple[bool, str, object]:
+        sx, sz = self._start_of(p)
+        if "objectId" in p:
+            if p["objectId"] not in [o.object_id for o in self.scene.objects]:
+                return False, f"GetShortestPath: no object with objectId {p['objectId']!r}", None
+            key = ("id", p["objectId"])
+        elif "objectType" in p:
+            if not any(o.object_type == p["objectType"] for o in self.scene.objects):
+                return False, f"GetShortestPath: no object of type {p['objectType']!r} in the scene", None
+            key = ("type", p["objectType"])
+        else:
+            raise ValueError("GetShortestPath needs objectType or objectId")
+        return self._path(key, sx, sz, None)
+
+    def _act_path_to_point(self, action: str, p: dict) -> tuple[bool, str, object]:
+        sx, sz = self._start_of(p)
+        target = p["target"] if "target" in p else {"x": p["x"], "z": p["z"]}
+        tx, tz = _finite(target["x"], "target.x"), _finite(target["z"], "target.z")
+        return self._path(("point", round(tx, 3), round(tz, 3)), sx, sz, (tx, tz))
+
+    def _act_pass(self, action: str, p: dict) -> tuple[bool, str, None]:
+        return True, "", None
 
     def _move(self, magnitude: float, turn: float) -> tuple[bool, str, None]:
         forward, lateral = magnitude, 0.0
@@ -331,9 +360,7 @@ class EmbeddedController:
                 for n in np.flatnonzero(d <= reach + 0.3):
                     yaw = math.atan2(ox - cx[n], oz - cz[n])
                     for h in (0.0, 30.0, 60.0, -30.0):
-                        visible_objects(cx[n], AGENT_HEIGHT, cz[n], yaw, math.radians(h), self._tan_h, self._tan_v,
-                                        reach, cur.points, cur.first, cur.centres, s.block_top,
-                                        s.origin[0], s.origin[1], s.cell, s.primitives, out)
+                        cur.visibility.visible(cx[n], AGENT_HEIGHT, cz[n], yaw, math.radians(h), reach, out)
                         if out[o]:
                             goal[cells[n, 0], cells[n, 1]] = True
                             found = True
@@ -389,9 +416,8 @@ class EmbeddedController:
             if depth is not None:
                 depth.flags.writeable = False
             self._frame_key, self._frame = key, (rgb, depth)
-        visible_objects(self.x, AGENT_HEIGHT, self.z, math.radians(self.yaw), math.radians(self.horizon),
-                        self._tan_h, self._tan_v, self.visibility_distance, cur.points, cur.first, cur.centres,
-                        s.block_top, s.origin[0], s.origin[1], s.cell, s.primitives, self._visible)
+        cur.visibility.visible(self.x, AGENT_HEIGHT, self.z, math.radians(self.yaw), math.radians(self.horizon),
+                               self.visibility_distance, self._visible)
         d = _distances(cur.centres, self.x, AGENT_HEIGHT, self.z).tolist()
         vis = self._visible.tolist()
         objects = [{**o, "visible": v, "distance": dist} for o, v, dist in zip(cur.static_objects, vis, d)]
@@ -432,3 +458,21 @@ def _positive(value: object, name: str) -> float:
     if v <= 0:
         raise ValueError(f"{name} must be positive, got {v!r}")
     return v
+
+
+# action -> (handler method, the parameters it takes)
+_MOVE = ("moveMagnitude", "forceAction")
+_TURN = ("degrees", "forceAction")
+_PATH_TO_OBJECT = ("objectType", "objectId", "position", "allowedError")
+_HANDLERS: dict[str, tuple[str, tuple[str, ...]]] = {
+    **{a: ("_act_move", _MOVE) for a in ("MoveAhead", "MoveBack", "MoveLeft", "MoveRight")},
+    **{a: ("_act_rotate", _TURN) for a in ("RotateLeft", "RotateRight")},
+    **{a: ("_act_look", _TURN) for a in ("LookUp", "LookDown")},
+    **{a: ("_act_teleport", ("x", "y", "z", "position", "rotation", "horizon", "standing", "forceAction"))
+       for a in ("TeleportFull", "Teleport")},
+    "GetReachablePositions": ("_act_reachable", ()),
+    "GetShortestPath": ("_act_path_to_object", _PATH_TO_OBJECT),
+    "GetShortestPathToPoint": ("_act_path_to_point", ("position", "target", "x", "y", "z", "allowedError")),
+    "Pass": ("_act_pass", ()),
+    "Done": ("_act_pass", ()),
+}

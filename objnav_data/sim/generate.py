@@ -18,11 +18,11 @@ from typing import Callable
 
 import numpy as np
 
-from ..task import TARGET_TYPES
-from .controller import EmbeddedController
-from .planner import path_length
-from .procedural import scene_names
-from .scene import AGENT_HEIGHT
+from objnav_data.dataset.task import TARGET_TYPES
+from objnav_data.sim.controller import EmbeddedController
+from objnav_data.sim.planner import path_length
+from objnav_data.sim.procedural import scene_names
+from objnav_data.sim.scene import AGENT_HEIGHT
 
 
 def scene_episodes(controller: EmbeddedController, n: int, seed: int) -> list[dict]:

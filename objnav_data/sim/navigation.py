@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .scene import AGENT_RADIUS, BOX, Scene
+from objnav_data.sim.scene import AGENT_RADIUS, BOX, Scene
 
 FINE = 0.025
 OFFSETS = np.array([(0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1),

@@ -15,7 +15,7 @@ import heapq
 import numba
 import numpy as np
 
-from .navigation import OFFSETS, Navigation
+from objnav_data.sim.navigation import OFFSETS, Navigation
 
 INF = np.inf
 

@@ -13,11 +13,11 @@ from collections import deque
 
 import numpy as np
 
-from ..errors import ObjnavError
-from ..task import TARGET_TYPES
-from .catalogue import DISTRACTOR_TYPES, FURNITURE, OBJECT_KINDS, make_object
-from .navigation import build_navigation, footprint_cells
-from .scene import CEILING, Scene, SceneObject
+from objnav_data.errors import ObjnavError
+from objnav_data.dataset.task import TARGET_TYPES
+from objnav_data.sim.catalogue import DISTRACTOR_TYPES, FURNITURE, OBJECT_KINDS, make_object
+from objnav_data.sim.navigation import build_navigation, footprint_cells
+from objnav_data.sim.scene import CEILING, Scene, SceneObject
 
 CELL = 0.25
 _NAME = re.compile(r"^Procedural_(Train|Val)(\d+)$")

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .scene import BOX, Scene
+from objnav_data.sim.rays import dda_start, ray_box, ray_circle
+from objnav_data.sim.scene import BOX, Scene
 
 MAX_EVENTS = 48
 TEX_PER_M = 40.0  # floor texture pixels per metre
@@ -64,62 +65,6 @@ def camera_table(width: int, height: int, vfov: float, horizon: float) -> Camera
     slope = (up / h).ravel()
     return CameraTable(width, height, vfov, horizon, inverse.astype(np.int16 if len(unique) < 32767 else np.int32), slope,
                        (np.sqrt(1.0 + slope ** 2) / norm.ravel()), unique * step)
-
-
-@numba.njit(cache=True)
-def _ray_box(px, pz, dx, dz, x0, x1, z0, z1):
-    """Entry/exit floor distances of a ray through an axis-aligned rectangle, and the entry face."""
-    t0, t1, face = -1e30, 1e30, 0
-    if abs(dx) < 1e-12:
-        if px < x0 or px > x1:
-            return 1e30, -1e30, 0
-    else:
-        a, b = (x0 - px) / dx, (x1 - px) / dx
-        if a > b:
-            a, b = b, a
-        t0, t1 = a, b
-    if abs(dz) < 1e-12:
-        if pz < z0 or pz > z1:
-            return 1e30, -1e30, 0
-    else:
-        a, b = (z0 - pz) / dz, (z1 - pz) / dz
-        if a > b:
-            a, b = b, a
-        if a > t0:
-            t0, face = a, 1
-        t1 = min(t1, b)
-    return t0, t1, face
-
-
-@numba.njit(cache=True)
-def _ray_circle(px, pz, dx, dz, cx, cz, r):
-    ox, oz = px - cx, pz - cz
-    b = ox * dx + oz * dz
-    c = ox * ox + oz * oz - r * r
-    disc = b * b - c
-    if disc < 0:
-        return 1e30, -1e30
-    s = math.sqrt(disc)
-    return -b - s, -b + s
-
-
-@numba.njit(cache=True, inline="always")
-def dda_start(px, pz, dx, dz, ox, oz, cell):
-    """Start of a 2D grid walk (DDA) from (px, pz) along the unit direction (dx, dz).
-
-    Cell j spans [ox + (j - 0.5) cell, ox + (j + 0.5) cell]. Returns the cell (i, j), the steps
-    (si, sj), the distance per cell along each axis and the distance to the first crossing.
-    """
-    u = (px - ox) / cell + 0.5
-    v = (pz - oz) / cell + 0.5
-    j, i = int(math.floor(u)), int(math.floor(v))
-    sj = 1 if dx > 0 else -1
-    si = 1 if dz > 0 else -1
-    tdx = cell / abs(dx) if abs(dx) > 1e-12 else 1e30
-    tdz = cell / abs(dz) if abs(dz) > 1e-12 else 1e30
-    tmx = ((j + 1 - u) if dx > 0 else (u - j)) * tdx if abs(dx) > 1e-12 else 1e30
-    tmz = ((i + 1 - v) if dz > 0 else (v - i)) * tdz if abs(dz) > 1e-12 else 1e30
-    return i, j, si, sj, tdx, tdz, tmx, tmz
 
 
 @numba.njit(cache=True, inline="always")
@@ -210,9 +155,9 @@ def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling,
                 continue
             dx, dz = ray_dir[k, 0], ray_dir[k, 1]
             if box:
-                t0, t1, f = _ray_box(px, pz, dx, dz, prims[q, 1], prims[q, 2], prims[q, 3], prims[q, 4])
+                t0, t1, f = ray_box(px, pz, dx, dz, prims[q, 1], prims[q, 2], prims[q, 3], prims[q, 4])
             else:
-                t0, t1 = _ray_circle(px, pz, dx, dz, cx, cz, rad)
+                t0, t1 = ray_circle(px, pz, dx, dz, cx, cz, rad)
                 f = 2
             if t1 <= 0.0 or t0 > t1 or t0 >= t_wall[k]:
                 continue

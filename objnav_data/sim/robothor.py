@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..episodes import load_file
-from ..errors import DatasetError
-from .catalogue import OBJECT_KINDS, make_object
-from .scene import CEILING, Scene
+from objnav_data.dataset.episodes import load_file
+from objnav_data.errors import DatasetError
+from objnav_data.sim.catalogue import OBJECT_KINDS, make_object
+from objnav_data.sim.scene import CEILING, Scene
 
 CELL = 0.25
 _PAD = 2  # wall cells around the free area

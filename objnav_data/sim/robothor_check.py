@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import planner
-from .navigation import build_navigation
-from .robothor import approximate_scene, scene_episodes
+from objnav_data.sim import planner
+from objnav_data.sim.navigation import build_navigation
+from objnav_data.sim.robothor import approximate_scene, scene_episodes
 
 
 @dataclass(frozen=True)

@@ -10,12 +10,13 @@ from the camera to it crosses no block (wall, furniture) and no other object's p
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-from .render import _ray_box, _ray_circle, dda_start
-from .scene import BOX, Scene
+from objnav_data.sim.rays import dda_start, ray_box, ray_circle
+from objnav_data.sim.scene import BOX, Scene
 
 
 def visibility_points(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
@@ -71,9 +72,9 @@ def _segment_blocked(cx, cy, cz, px, py, pz, obj, block_top, ox, oz, cell, prims
             continue
         if length > 1e-9:
             if prims[q, 0] == BOX:
-                t0, t1, _ = _ray_box(cx, cz, dx / length, dz / length, prims[q, 1], prims[q, 2], prims[q, 3], prims[q, 4])
+                t0, t1, _ = ray_box(cx, cz, dx / length, dz / length, prims[q, 1], prims[q, 2], prims[q, 3], prims[q, 4])
             else:
-                t0, t1 = _ray_circle(cx, cz, dx / length, dz / length, prims[q, 1], prims[q, 2], prims[q, 3])
+                t0, t1 = ray_circle(cx, cz, dx / length, dz / length, prims[q, 1], prims[q, 2], prims[q, 3])
             t0, t1 = max(t0, 0.0), min(t1, length * end)
             if t0 > t1:
                 continue
@@ -114,3 +115,30 @@ def visible_objects(cx, cy, cz, yaw, horizon, tan_h, tan_v, max_dist, points, fi
                                     block_top, ox, oz, cell, prims):
                 out[o] = True
                 break
+
+
+@dataclass(frozen=True)
+class SceneVisibility:
+    """A scene's occluders and object sample points, with the camera's frustum, for visibility
+    queries: `visible(x, y, z, yaw, pitch, reach, out)` fills `out` with each object's flag."""
+
+    points: np.ndarray  # (n, 4) x, y, z, object index (`visibility_points`)
+    first: np.ndarray  # first point of each object, n_obj + 1
+    centres: np.ndarray  # (n_obj, 3)
+    block_top: np.ndarray
+    origin: tuple[float, float]
+    cell: float
+    primitives: np.ndarray
+    tan_h: float  # tan of half the horizontal field of view
+    tan_v: float  # tan of half the vertical field of view
+
+    def visible(self, x: float, y: float, z: float, yaw: float, pitch: float, reach: float, out: np.ndarray) -> None:
+        """Angles in radians; `reach` from the agent's vertical axis, in metres."""
+        visible_objects(x, y, z, yaw, pitch, self.tan_h, self.tan_v, reach, self.points, self.first, self.centres,
+                        self.block_top, self.origin[0], self.origin[1], self.cell, self.primitives, out)
+
+
+def scene_visibility(scene: Scene, centres: np.ndarray, tan_h: float, tan_v: float) -> SceneVisibility:
+    points, first = visibility_points(scene)
+    return SceneVisibility(points, first, centres, scene.block_top, scene.origin, scene.cell, scene.primitives,
+                           tan_h, tan_v)

@@ -1,0 +1,27 @@
+"""`objnav-data index DIR`: rebuild index.parquet from the episode files (the files are the truth)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from objnav_data.recording.writer import write_index
+from objnav_data.recording import Recording, build_index
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("index", help="rebuild a recording's index.parquet from its MCAP files")
+    p.add_argument("directory", type=Path)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    Recording(args.directory)  # checks it is a recording directory
+    table, problems = build_index(args.directory)
+    path = write_index(args.directory, table.to_pylist())
+    for problem in problems:
+        print(f"skipped: {problem}", file=sys.stderr)
+    truncated = sum(1 for s in table.column("status").to_pylist() if s == "truncated")
+    print(f"{path}: {table.num_rows} episodes ({truncated} truncated, {len(problems)} unreadable files skipped)")
+    return 0

@@ -1,0 +1,81 @@
+"""`objnav-record`: record rollouts of a scripted policy to MCAP, or re-simulate a recorded episode.
+
+Flags are derived from `RecordConfig`'s fields (and its env's); `--config FILE.yaml` and
+`--set KEY=VALUE` reach every field, reward coefficients included (`--set reward.r_expl=7`).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from objnav_data.errors import ObjnavError
+from objnav_data.recording.rollouts import RecordConfig, record, resimulate
+from objnav_data.typed_config import Flag, OneLineParser, add_flags, load_yaml, with_flags, with_settings
+
+FLAGS = [
+    Flag("--out", ("out",), "recording directory (created)"),
+    Flag("--sim", ("env.sim",), "embedded or thor"),
+    Flag("--scenes", ("scenes",), "procedural or robothor-2021"),
+    Flag("--dataset", ("env.dataset_dir",), "RoboTHOR-format episode directory (generated or the challenge's)"),
+    Flag("--split", ("env.split",)),
+    Flag("--episodes", ("episodes",)),
+    Flag("--policy", ("policy",), "expert or random"),
+    Flag("--reward", ("env.reward.scheme",), "reward scheme, with the study's coefficients"),
+    Flag("--workers", ("workers",)),
+    Flag("--size", ("env.width", "env.height"), "frame width and height"),
+    Flag("--image-codec", ("image_codec",), "raw, png or jpeg"),
+    Flag("--compression", ("compression",), "MCAP chunk compression: none, zstd or lz4"),
+    Flag("--flush-every", ("flush_every",), "steps per chunk: the most a kill can lose"),
+    Flag("--num-scenes", ("env.procedural_scenes",), "procedural scenes when no --dataset is given"),
+    Flag("--depth", ("env.depth",), "record depth frames too"),
+    Flag("--max-steps", ("env.max_steps",)),
+    Flag("--difficulty", ("env.difficulties",), "only episodes of these path-length difficulties"),
+    Flag("--seed", ("seed",)),
+]
+
+
+def build_parser() -> OneLineParser:
+    p = OneLineParser(prog="objnav-record", description="Record ObjectNav rollouts to MCAP.")
+    p.add_argument("--config", help="YAML RecordConfig; flags and --set override it")
+    add_flags(p, RecordConfig, FLAGS)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config field, e.g. --set reward.r_expl=7 --set env.visibility_distance=1.5")
+    p.add_argument("--resimulate", metavar="EPISODE.mcap",
+                   help="replay a recorded episode's actions and check poses and frames match exactly")
+    return p
+
+
+def config_from_args(args) -> RecordConfig:
+    cfg = load_yaml(RecordConfig, args.config) if args.config else RecordConfig()
+    return with_settings(with_flags(cfg, args, FLAGS), args.set)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.resimulate:
+            r = resimulate(args.resimulate)
+            ok = r["poses_match"] and r["frames_match"]
+            print(f"{args.resimulate}: {r['steps']} steps re-simulated; poses {'match' if r['poses_match'] else 'DIFFER'} "
+                  f"(max error {r['max_pose_error']:.3g}), frames {'match' if r['frames_match'] else 'DIFFER'} "
+                  f"(mean abs error {r['mean_frame_error']:.3g}, {r['image_codec']})")
+            return 0 if ok else 1
+        config = config_from_args(args)
+        if not config.out:
+            raise ObjnavError("--out DIR is required (or --resimulate FILE)")
+        s = record(config)
+    except ObjnavError as exc:
+        print(f"objnav-record: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("objnav-record: interrupted; finished episodes are kept, run `objnav-data repair` on the directory",
+              file=sys.stderr)
+        return 130
+    print(f"recorded {s['episodes']} episodes, {s['steps']} steps in {s['seconds']:.1f} s "
+          f"({s['steps_per_second']:,.0f} steps/s): success {s['success']:.3f}, SPL {s['spl']:.3f}, "
+          f"{s['bytes'] / 1e6:.1f} MB ({s['bytes'] / max(s['steps'], 1) / 1e3:.1f} kB/step) -> {config.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

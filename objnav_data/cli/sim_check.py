@@ -1,0 +1,59 @@
+"""`objnav-data sim-check DATASET_DIR`: the embedded RoboTHOR approximation against the dataset.
+
+For each train and val scene: starts reachable, and the share of episodes whose planner
+geodesic (start to the end of the dataset's shortest path) is within 15% of
+`shortest_path_length`. Acceptance: >= 95% over train, >= 90% in every val scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from objnav_data.dataset.episodes import split_files
+from objnav_data.sim.robothor_check import check_scene
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim-check", help="check the embedded RoboTHOR scenes against the dataset's paths")
+    p.add_argument("dataset_dir", type=Path)
+    p.add_argument("--splits", nargs="+", default=["train", "val"])
+    p.add_argument("--scenes", nargs="+", help="only these scenes")
+    p.add_argument("--tolerance", type=float, default=0.15)
+    p.add_argument("--json", action="store_true", help="one JSON object at the end instead of the table")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    results = {}
+    t0 = time.perf_counter()
+    for split in args.splits:
+        names = [p.name[: -len(".json.gz")] for p in split_files(args.dataset_dir, split)]
+        if args.scenes:
+            names = [n for n in names if n in args.scenes]
+        rows = []
+        for k, name in enumerate(names, 1):
+            r = check_scene(name, args.dataset_dir, (split,), args.tolerance)
+            rows.append(r)
+            if not args.json:
+                print(f"[{split} {k}/{len(names)}] {name:<22} episodes {r.episodes:>5}  starts reachable "
+                      f"{r.starts_reachable:>5}  within {args.tolerance:.0%}: {r.fraction_within:6.1%}  "
+                      f"median geodesic/length {r.median_ratio:.3f}  ({time.perf_counter() - t0:.0f} s)")
+        n = sum(r.episodes for r in rows)
+        results[split] = {
+            "scenes": len(rows), "episodes": n,
+            "starts_reachable": sum(r.starts_reachable for r in rows),
+            "fraction_within": sum(r.within for r in rows) / max(n, 1),
+            "worst_scene": min(rows, key=lambda r: r.fraction_within).scene if rows else None,
+            "worst_scene_fraction": min((r.fraction_within for r in rows), default=0.0),
+        }
+    if args.json:
+        print(json.dumps(results))
+    else:
+        for split, r in results.items():
+            print(f"{split}: {r['scenes']} scenes, {r['episodes']} episodes, starts reachable "
+                  f"{r['starts_reachable']}/{r['episodes']}, within tolerance {r['fraction_within']:.2%}, "
+                  f"worst scene {r['worst_scene']} {r['worst_scene_fraction']:.1%}")
+    return 0

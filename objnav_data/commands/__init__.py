@@ -1,1 +1,0 @@
-"""Sub-commands of `objnav-data`, one module per verb: `add_parser(sub)` and `run(args)`."""

@@ -1,0 +1,332 @@
+"""Read recordings: `Recording(DIR).index`, `.episodes(...)`, `.episode(id)`.
+
+Episode files are scanned in write order (`mcap_scan`, zero-copy), which also yields every
+message of the complete chunks of a truncated file (a `.part` left by a killed recorder); the
+torn tail is dropped. The index comes from the `mcap` library's seeking reader (summary section). A file that is not an objnav episode raises
+`RecordingError` with one line.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from google.protobuf.message import DecodeError
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+
+from objnav_data.env.visit_grid import visit_counts_per_step
+from objnav_data.recording import schema as rs
+from objnav_data.errors import ObjnavError
+from objnav_data.recording.mcap_scan import NotMcap, raw_image_fields, scan
+from objnav_data.recording.schema import BREAKDOWN_FIELDS, index_table
+
+STEP_FIELDS = rs.STEP_SCALARS
+
+
+class RecordingError(ObjnavError):
+    """A file or directory that is not a readable objnav recording."""
+
+
+def _message_dict(msg) -> dict:
+    """A protobuf message as plain Python values, every field present (faster than json_format)."""
+    out = {}
+    for f in msg.DESCRIPTOR.fields:
+        value = getattr(msg, f.name)
+        if f.message_type is not None:
+            out[f.name] = [_message_dict(v) for v in value] if _repeated(f) else _message_dict(value)
+        else:
+            out[f.name] = list(value) if _repeated(f) else value
+    return out
+
+
+def _repeated(f) -> bool:
+    return getattr(f, "is_repeated", None) if hasattr(f, "is_repeated") else f.label == f.LABEL_REPEATED
+
+
+@dataclass
+class RecordedEpisode:
+    """One episode, decoded. Arrays over steps t = 0..T (T = number of actions)."""
+
+    record_id: str
+    path: Path
+    metadata: dict
+    summary: dict | None
+    steps: dict[str, np.ndarray]  # every Step scalar, length T + 1
+    frames: np.ndarray | None  # (T + 1, H, W, 3) uint8
+    depth: np.ndarray | None  # (T + 1, H, W) float32
+    action_probs: np.ndarray | None  # (T, n_actions)
+    values: np.ndarray | None  # (T, n_heads)
+    visits: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (step, (rows, cols) counts image)
+
+    @property
+    def truncated(self) -> bool:
+        return self.summary is None or self.summary.get("ended_by") == "truncated"
+
+    @property
+    def n_actions_taken(self) -> int:
+        return int(np.count_nonzero(self.steps["action"] >= 0))
+
+    def _acted(self, name: str) -> np.ndarray:
+        return self.steps[name][self.steps["action"] >= 0]
+
+    @property
+    def actions(self) -> np.ndarray:
+        return self._acted("action")
+
+    @property
+    def rewards(self) -> np.ndarray:
+        return self._acted("reward")
+
+    @property
+    def breakdown(self) -> dict[str, np.ndarray]:
+        return {k: self._acted(name) for k, name in BREAKDOWN_FIELDS.items()}
+
+    @property
+    def log_probs(self) -> np.ndarray | None:
+        return self._acted("log_prob") if self.steps["has_policy"].any() else None
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(T + 1, 5): x, y, z, yaw (deg), camera horizon (deg)."""
+        return np.stack([self.steps[k] for k in ("x", "y", "z", "yaw", "horizon")], axis=1)
+
+    def counts_per_step(self) -> np.ndarray:
+        """(T + 1, n_grid) uint16: the env's visit counts of every reachable cell after each step's
+        observation, from the recorded (cell, cell_visits) pairs (no counting again)."""
+        return visit_counts_per_step(self.steps["cell"], self.steps["cell_visits"], int(self.metadata["n_grid"]))
+
+    @property
+    def final_counts(self) -> np.ndarray | None:
+        return self.visits[-1][1] if self.visits else None
+
+
+def _decode_image(schema_name: str, data) -> np.ndarray:
+    """A frame or grid image from a foxglove.RawImage (zero-copy view) or CompressedImage."""
+    if schema_name == "foxglove.RawImage":
+        width, height, encoding, pixels = raw_image_fields(data)
+        dtype, channels = _ENCODINGS.get(encoding, (None, 0))
+        if dtype is None:
+            raise RecordingError(f"unsupported image encoding {encoding!r}")
+        shape = (height, width, channels) if channels > 1 else (height, width)
+        return np.frombuffer(pixels, dtype).reshape(shape)
+    m = CompressedImage.FromString(bytes(data))
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(m.data)).convert("RGB"))
+
+
+_ENCODINGS = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "mono16": (np.dtype("<u2"), 1),
+              "mono8": (np.uint8, 1)}
+
+
+def read_episode(path: str | Path, frames: bool = True) -> RecordedEpisode:
+    """Decode one episode file (complete or truncated); `frames=False` skips the images."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    try:
+        with scan(path) as messages:
+            return _decode(path, messages, frames)
+    except NotMcap:
+        raise RecordingError(f"{path}: not an MCAP file; check the path or run `objnav-data verify` "
+                             "on the recording") from None
+    except DecodeError as exc:
+        raise RecordingError(f"{path}: a message does not decode ({exc}); the file is corrupt") from None
+
+
+def _decode(path: Path, messages, frames: bool) -> RecordedEpisode:
+    start = summary = None
+    steps, images, depths, visits, times = [], [], [], [], []
+    first = True
+    for topic, schema, data, log_time in messages:
+        if first:
+            if topic != "/objnav/episode" or schema != "objnav.EpisodeStart":
+                raise RecordingError(f"{path}: not an objnav episode recording (first channel {topic!r}, "
+                                     f"schema {schema!r}); record with objnav-record")
+            first = False
+        if topic == "/objnav/step":
+            steps.append(rs.Step.FromString(data))
+            times.append(log_time)
+        elif topic == "/camera/rgb":
+            images.append((schema, data) if frames else None)
+        elif topic == "/camera/depth" and frames:
+            depths.append(data)
+        elif topic == "/map/visits_image":  # counts after this many step records
+            visits.append((len(steps), _decode_image(schema, data).copy()))
+        elif topic == "/objnav/episode":
+            start = rs.EpisodeStart.FromString(data)
+        elif topic == "/objnav/summary":
+            summary = _message_dict(rs.EpisodeSummary.FromString(data))
+    if start is None:
+        raise RecordingError(f"{path}: no objnav episode header in the readable part of the file")
+    # whole steps only: a step's frame is written before its step record
+    n = min(len(steps), len(images))
+    steps = steps[:n]
+    frame_array = depth_array = None
+    if frames and n:  # one copy each, out of the mapped file, before the views are dropped
+        frame_array = _stack([_decode_image(*images[k]) for k in range(n)])
+        if depths:
+            depth_array = _stack([_decode_image("foxglove.RawImage", d) for d in depths[:n]])
+    images.clear()
+    depths.clear()
+    meta = _message_dict(start)
+    meta["env_config"] = json.loads(meta.pop("env_config_json") or "{}")
+    table = {name: np.array([getattr(s, name) for s in steps]) for name in STEP_FIELDS}
+    table["log_time_ns"] = np.array(times[:n], dtype=np.int64)  # wall clock when the step was recorded
+    if n == 0:
+        table["action"] = np.zeros(0, np.int64)
+    acted = [s for s in steps if s.action >= 0]
+    probs = np.array([list(s.action_probs) for s in acted], np.float32) if acted and acted[0].action_probs else None
+    values = np.array([list(s.values) for s in acted], np.float32) if acted and acted[0].values else None
+    return RecordedEpisode(
+        record_id=meta.get("record_id") or path.name.split(".mcap")[0].lstrip("."), path=path, metadata=meta,
+        summary=summary, steps=table, frames=frame_array, depth=depth_array, action_probs=probs, values=values,
+        visits=[(k, v) for k, v in visits if k <= n],
+    )
+
+
+def _stack(views: list[np.ndarray]) -> np.ndarray:
+    out = np.empty((len(views),) + views[0].shape, views[0].dtype)
+    for k, v in enumerate(views):
+        out[k] = v
+    views.clear()
+    return out
+
+
+def read_header(path: Path) -> tuple[dict, dict | None, int]:
+    """(episode start, summary or None, whole steps) of a file, reading as little as it can."""
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary_section = reader.get_summary()
+            if summary_section is not None:
+                start = end = None
+                counts = summary_section.statistics.channel_message_counts if summary_section.statistics else {}
+                steps_channel = [c.id for c in summary_section.channels.values() if c.topic == "/objnav/step"]
+                for schema, channel, message in reader.iter_messages(topics=["/objnav/episode", "/objnav/summary"],
+                                                                     log_time_order=False):
+                    if channel.topic == "/objnav/episode":
+                        start = rs.EpisodeStart.FromString(message.data)
+                    else:
+                        end = rs.EpisodeSummary.FromString(message.data)
+                if start is not None:
+                    meta = _message_dict(start)
+                    meta["env_config"] = json.loads(meta.pop("env_config_json") or "{}")
+                    n = sum(counts.get(c, 0) for c in steps_channel)
+                    return meta, (_message_dict(end) if end is not None else None), n
+    except (McapError, EOFError, ValueError, OSError, DecodeError):
+        pass  # no summary section (a truncated file): stream it
+    ep = read_episode(path, frames=False)
+    return ep.metadata, ep.summary, len(ep.steps["step"])
+
+
+def episode_files(directory: Path) -> list[Path]:
+    """Complete (`*.mcap`) and truncated (`.*.mcap.part`) episode files, by name."""
+    folder = directory / "episodes"
+    return sorted(list(folder.glob("*.mcap")) + list(folder.glob(".*.mcap.part")), key=lambda p: p.name.lstrip("."))
+
+
+def index_row(path: Path, directory: Path) -> dict:
+    meta, summary, n = read_header(path)
+    truncated = summary is None or summary.get("ended_by") == "truncated"  # a .part with a summary is whole
+    steps = int(summary["steps"]) if summary is not None else max(n - 1, 0)
+    return {
+        "record_id": meta["record_id"], "episode_id": meta["episode_id"], "scene": meta["scene"],
+        "target": meta["target"], "split": meta["split"], "difficulty": meta["difficulty"] or None,
+        "policy": meta["policy"], "backend": meta["backend"], "steps": steps,
+        "success": bool(summary["success"]) if summary is not None else False,
+        "spl": float(summary["spl"]) if summary is not None else 0.0,
+        "path_length": float(summary["path_length"]) if summary is not None else float("nan"),
+        "shortest_path_length": float(meta["shortest_path_length"]) if meta["has_shortest_path"] else None,
+        "return_total": float(summary["return_total"]) if summary is not None else float("nan"),
+        "ended_by": summary["ended_by"] if summary is not None else "truncated",
+        "status": "truncated" if truncated else "complete",
+        "file": str(path.relative_to(directory)), "bytes": path.stat().st_size,
+    }
+
+
+def build_index(directory: str | Path, skip_bad: bool = True) -> tuple[pa.Table, list[str]]:
+    """The index from the episode files themselves; (table, one-line problems of unreadable files)."""
+    directory = Path(directory)
+    rows, problems = [], []
+    for path in episode_files(directory):
+        try:
+            rows.append(index_row(path, directory))
+        except RecordingError as exc:
+            if not skip_bad:
+                raise
+            problems.append(str(exc))
+    return index_table(rows), problems
+
+
+class Recording:
+    """A recording directory: `index` (pyarrow Table), `episodes(...)`, `episode(id)`."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        if not (self.directory / "episodes").is_dir():
+            raise RecordingError(f"{self.directory}: not a recording directory (no episodes/); "
+                                 "make one with objnav-record --out DIR")
+        self.problems: list[str] = []
+        self._index: pa.Table | None = None
+
+    @property
+    def meta(self) -> dict:
+        path = self.directory / "recording.json"
+        return json.loads(path.read_text()) if path.exists() else {}
+
+    @property
+    def index(self) -> pa.Table:
+        """index.parquet when it matches the files, else rebuilt from them (the files are the truth)."""
+        if self._index is None:
+            path = self.directory / "index.parquet"
+            files = {str(p.relative_to(self.directory)) for p in episode_files(self.directory)}
+            table = None
+            if path.exists():
+                try:
+                    table = pq.read_table(path)
+                except (OSError, pa.ArrowInvalid):
+                    table = None
+            if table is None or set(table.column("file").to_pylist()) != files:
+                table, self.problems = build_index(self.directory)
+            self._index = table
+        return self._index
+
+    def select(self, scene=None, target=None, split=None, difficulty=None, success=None, policy=None,
+               status=None) -> pa.Table:
+        """Index rows matching every given filter (a value or a list of values)."""
+        table = self.index
+        for name, value in (("scene", scene), ("target", target), ("split", split), ("difficulty", difficulty),
+                            ("success", success), ("policy", policy), ("status", status)):
+            if value is None:
+                continue
+            values = value if isinstance(value, (list, tuple, set)) else [value]
+            table = table.filter(pc.is_in(table.column(name), value_set=pa.array(list(values),
+                                                                                  table.schema.field(name).type)))
+        return table
+
+    def episodes(self, frames: bool = True, **filters) -> Iterator[RecordedEpisode]:
+        """Decode matching episodes one at a time (streaming: one episode in memory at a time)."""
+        for rel in self.select(**filters).column("file").to_pylist():
+            yield read_episode(self.directory / rel, frames=frames)
+
+    def episode(self, key: str, frames: bool = True) -> RecordedEpisode:
+        """By record id (file stem) or dataset episode id (the first recorded one)."""
+        table = self.index
+        for column in ("record_id", "episode_id"):
+            hits = table.filter(pc.equal(table.column(column), key))
+            if hits.num_rows:
+                return read_episode(self.directory / hits.column("file")[0].as_py(), frames=frames)
+        raise RecordingError(f"{self.directory}: no episode {key!r} (by record_id or episode_id)")
+
+    def __len__(self) -> int:
+        return self.index.num_rows

@@ -1,0 +1,241 @@
+"""Record rollouts of a scripted policy: the Python API behind `objnav-record`.
+
+`record(RecordConfig(out=..., env=EnvConfig(...)))` runs `episodes` episodes in `workers` processes, each writing its
+own episode files into one recording directory; the parent writes the index and
+recording.json, and prints progress (episodes, steps/s) while they run.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from objnav_data.dataset.episodes import default_dataset_dir
+from objnav_data.env import EnvConfig, config_dict, env_config, episode_set_for, make_env
+from objnav_data.env.policies import POLICIES, make_policy
+from objnav_data.errors import ObjnavError
+from objnav_data.recording.schema import write_index
+from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, RecorderOptions, RecordingWriter
+from objnav_data.typed_config import check, to_dict
+
+SCENE_SOURCES = ("procedural", "robothor-2021")
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """One recording: which episodes, which policy, how files are written, and the env (its own
+    config, with the reward scheme). `env.seed` and `env.order` are the recording's: its `seed`,
+    and episodes picked by plan."""
+
+    out: str = ""  # recording directory (created)
+    episodes: int = 20
+    policy: str = "expert"  # expert | random
+    workers: int = 1  # processes, each writing its own episode files
+    seed: int = 0
+    scenes: str = "procedural"  # procedural (generated on the fly, or env.dataset_dir) | robothor-2021
+    image_codec: str = "raw"  # raw | png | jpeg
+    compression: str = "none"  # MCAP chunk compression: none | zstd | lz4
+    flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(split="val", order="sequential"))
+
+    ALIASES: ClassVar[dict[str, str]] = {"reward": "env.reward"}
+
+    def __post_init__(self) -> None:
+        check(self.episodes >= 1, "episodes", f"must be at least 1, got {self.episodes!r}")
+        check(1 <= self.workers <= 256, "workers", f"must be from 1 to 256, got {self.workers!r}")
+        check(0 <= self.seed < 2**31, "seed", f"must be from 0 to 2**31 - 1, got {self.seed!r}")
+        check(self.policy in POLICIES, "policy", f"must be one of {', '.join(POLICIES)}, got {self.policy!r}")
+        check(self.scenes in SCENE_SOURCES, "scenes", f"must be one of {', '.join(SCENE_SOURCES)}, got {self.scenes!r}")
+        check(self.image_codec in IMAGE_CODECS, "image_codec",
+              f"must be one of {', '.join(IMAGE_CODECS)}, got {self.image_codec!r}")
+        check(self.compression in COMPRESSIONS, "compression",
+              f"must be one of {', '.join(COMPRESSIONS)}, got {self.compression!r}")
+        check(self.flush_every >= 1, "flush_every", f"must be at least 1, got {self.flush_every!r}")
+        check(self.env.seed in (0, self.seed), "env.seed", f"is the recording's seed ({self.seed}); set seed instead")
+        object.__setattr__(self, "env", replace(self.env, seed=self.seed, order="sequential"))
+
+    def env_config(self) -> EnvConfig:
+        """The env, with the challenge's episodes found for `scenes: robothor-2021`."""
+        if self.scenes == "robothor-2021" and self.env.dataset_dir is None:
+            found = default_dataset_dir()
+            if found is None:
+                raise ObjnavError("--scenes robothor-2021 needs the episodes: objnav-data fetch robothor-2021 "
+                                  "--dest DIR, then --dataset DIR")
+            return replace(self.env, dataset_dir=str(found))
+        return self.env
+
+    def recorder_options(self) -> RecorderOptions:
+        return RecorderOptions(self.image_codec, compression=self.compression, flush_every=self.flush_every)
+
+
+def _plan(n_available: int, n: int, seed: int) -> list[int]:
+    """Which episodes to record: a seeded sample (all of them, cycled, when n exceeds the set)."""
+    rng = np.random.default_rng(seed)
+    if n <= n_available:
+        return sorted(rng.choice(n_available, size=n, replace=False).tolist())
+    return [k % n_available for k in range(n)]
+
+
+def _noise_seed(seed: int, k: int) -> int:
+    return int(np.random.default_rng([seed, k]).integers(2**31 - 1))
+
+
+def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]], queue) -> list[dict]:
+    env = make_env(env_cfg)
+    if queue is not None:
+        queue.put(None)  # ready: progress rates count from here, not from scene generation
+    policy = make_policy(config.policy, seed=config.seed)
+    writer = RecordingWriter(config.out, config.recorder_options(), index_every=0)
+    rows = []
+    try:
+        for seq, k in jobs:
+            obs, info = env.reset(options={"episode_index": k, "noise_seed": _noise_seed(config.seed, seq)})
+            policy.reset()
+            episode = writer.begin(info["episode_start"], obs, info["record"], policy=config.policy, seq=seq,
+                                   seed=config.seed)
+            done = False
+            while not done:
+                action = policy(env)
+                obs, reward, terminated, truncated, info = env.step(action)
+                done = episode.step(action, obs, info["record"], info.get("episode_end"))
+            row = writer.finished(episode)
+            rows.append(row)
+            if queue is not None:
+                queue.put((row["steps"], row["success"], row["spl"], row["bytes"]))
+    finally:
+        env.close()
+    return rows
+
+
+def _pool_worker(args):
+    return _worker(*args)
+
+
+def _meta(config: RecordConfig, env_cfg: EnvConfig) -> dict:
+    import gymnasium
+    import mcap
+
+    from objnav_data import __version__
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                                cwd=Path(__file__).parent).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"command": sys.argv, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "seed": config.seed,
+            "config": to_dict(config), "env_config": config_dict(env_cfg), "git_commit": commit,
+            "versions": {"objnav": __version__, "python": platform.python_version(), "numpy": np.__version__,
+                         "gymnasium": gymnasium.__version__, "mcap": getattr(mcap, "__version__", "?")}}
+
+
+def record(config: RecordConfig, progress=None) -> dict:
+    """Record and return the summary (episodes, steps, success, SPL, bytes, seconds)."""
+    env_cfg = config.env_config()
+    n_available = len(episode_set_for(env_cfg))
+    plan = list(enumerate(_plan(n_available, config.episodes, config.seed)))
+    writer = RecordingWriter(config.out, config.recorder_options(), meta=_meta(config, env_cfg))
+    t0 = time.perf_counter()
+    progress = progress or _progress_printer(len(plan))
+    if config.workers == 1:
+        queue = _Callback(progress)
+        rows = _worker(config, env_cfg, plan, queue)
+    else:
+        ctx = mp.get_context("spawn")
+        manager = ctx.Manager()
+        queue = manager.Queue()
+        jobs = [(config, env_cfg, plan[w::config.workers], queue) for w in range(config.workers)]
+        with ctx.Pool(config.workers) as pool:
+            result = pool.map_async(_pool_worker, jobs)
+            done = 0
+            while done < len(plan):
+                try:
+                    item = queue.get(timeout=0.5)
+                except Exception:  # queue.Empty: just check on the pool
+                    if result.ready():
+                        result.get()  # raises a worker's error here
+                        break
+                    continue
+                if item is None:
+                    progress(None)
+                    continue
+                done += 1
+                progress(*item)
+            rows = [r for part in result.get() for r in part]
+    write_index(Path(config.out), rows)
+    seconds = time.perf_counter() - t0
+    steps = sum(r["steps"] for r in rows)
+    return {"episodes": len(rows), "steps": steps, "success": float(np.mean([r["success"] for r in rows])),
+            "spl": float(np.mean([r["spl"] for r in rows])), "bytes": sum(r["bytes"] for r in rows),
+            "seconds": seconds, "steps_per_second": steps / max(seconds, 1e-9)}
+
+
+class _Callback:
+    def __init__(self, fn) -> None:
+        self.fn = fn
+
+    def put(self, item) -> None:
+        self.fn(None) if item is None else self.fn(*item)
+
+
+def _progress_printer(total: int):
+    state = {"n": 0, "steps": 0, "succ": 0, "t0": None, "last": 0.0}
+
+    def update(steps: int | None, success: bool = False, spl: float = 0.0, nbytes: int = 0) -> None:
+        if steps is None:  # a worker is ready
+            state["t0"] = state["t0"] or time.perf_counter()
+            return
+        state["n"] += 1
+        state["steps"] += steps
+        state["succ"] += bool(success)
+        now = time.perf_counter()
+        if now - state["last"] > 0.5 or state["n"] == total:
+            state["last"] = now
+            rate = state["steps"] / max(now - state["t0"], 1e-9)
+            print(f"\rrecording: {state['n']}/{total} episodes, {state['steps']} steps, {rate:,.0f} steps/s, "
+                  f"success {state['succ'] / state['n']:.2f}", end="\n" if state["n"] == total else "",
+                  file=sys.stderr, flush=True)
+
+    return update
+
+
+def resimulate(path: str | Path) -> dict:
+    """Replay a recorded episode's actions on the embedded simulator; compare poses and frames."""
+    from objnav_data.recording.reader import read_episode
+
+    ep = read_episode(path)
+    meta = ep.metadata
+    if meta["backend"] != "embedded":
+        raise ObjnavError(f"{path}: recorded on backend {meta['backend']!r}; re-simulation is embedded-only")
+    cfg = env_config(**meta["env_config"])
+    if cfg.dataset_dir is None:
+        cfg = replace(cfg, scenes=(meta["scene"],))
+    env = make_env(cfg)
+    try:
+        obs, info = env.reset(options={"episode_id": meta["episode_id"], "noise_seed": int(meta["noise_seed"])})
+        poses = [info["position"] + (info["rotation"], info["horizon"])]
+        frames = [obs["rgb"]]
+        for a in ep.actions:
+            obs, _, terminated, truncated, info = env.step(int(a))
+            poses.append(info["position"] + (info["rotation"], info["horizon"]))
+            frames.append(obs["rgb"])
+    finally:
+        env.close()
+    n = min(len(poses), len(ep.poses))
+    got = np.array(poses[:n])
+    pose_match = bool(np.array_equal(got, ep.poses[:n])) and len(poses) == len(ep.poses)
+    frames = np.stack(frames[:n])
+    lossless = meta["image_codec"] in ("raw", "png")
+    diff = np.abs(frames.astype(np.int16) - ep.frames[:n].astype(np.int16))
+    frame_match = bool((diff == 0).all()) if lossless else bool(diff.mean() < 8)
+    return {"steps": len(ep.actions), "poses_match": pose_match, "frames_match": frame_match,
+            "max_pose_error": float(np.abs(got - ep.poses[:n]).max()) if n else 0.0,
+            "mean_frame_error": float(diff.mean()), "image_codec": meta["image_codec"]}

@@ -1,0 +1,351 @@
+"""Write rollouts to a recording: one MCAP file per episode, an index, and recording.json.
+
+The writer takes what any rollout loop has: the observation and the typed records an
+`ObjectNavEnv` hands on (`objnav_data.env.records`: `EpisodeStart` at reset, a `StepRecord` per
+observation, `EpisodeEnd` at the end), also through a vector env, so the same code records
+scripted policies and training workers. Building the episode header (grid, reachable cells, the
+env config) is the writer's job, not the env's.
+Step t of a file holds the observation the policy saw (frame, pose, flags) and, when an action
+followed, the action, the policy's outputs and the reward it earned; the last step (t = T)
+is the final observation, with action -1.
+
+Crash safety: a file is written as `episodes/.NAME.mcap.part` and renamed to `NAME.mcap` when
+the episode ends. Every `flush_every` steps the writer closes the current chunk and flushes it
+to the OS, so a killed process (even SIGKILL) loses at most the last `flush_every` steps of the
+episode in flight; the reader recovers the rest.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.Grid_pb2 import Grid
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+from objnav_data.env.config import config_dict
+from objnav_data.env.records import EpisodeEnd, EpisodeStart, StepRecord
+from objnav_data.errors import ObjnavError
+from objnav_data.recording import schema as rs
+from objnav_data.recording.mcap_write import McapWriter
+from objnav_data.recording.schema import BREAKDOWN_FIELDS, schema_data, write_index
+
+IMAGE_CODECS = ("raw", "png", "jpeg")
+COMPRESSIONS = {"none": "", "zstd": "zstd", "lz4": "lz4"}
+
+
+@dataclass(frozen=True)
+class RecorderOptions:
+    image_codec: str = "raw"  # raw | png | jpeg
+    jpeg_quality: int = 90
+    compression: str = "none"  # MCAP chunk compression: none | zstd | lz4
+    flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
+    visits_every: int = 10  # visit-count grid every this many steps (and at the end)
+
+    def __post_init__(self) -> None:
+        if self.image_codec not in IMAGE_CODECS:
+            raise ObjnavError(f"image codec must be one of {', '.join(IMAGE_CODECS)}, got {self.image_codec!r}")
+        if self.compression not in COMPRESSIONS:
+            raise ObjnavError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {self.compression!r}")
+        if self.flush_every < 1 or self.visits_every < 1:
+            raise ObjnavError("flush_every and visits_every must be at least 1")
+
+
+def _quat_yaw_pitch(yaw_deg: float, pitch_deg: float = 0.0) -> tuple[float, float, float, float]:
+    """(x, y, z, w): yaw about +y (AI2-THOR's), then pitch about the camera's +x (down positive)."""
+    cy, sy = math.cos(math.radians(yaw_deg) / 2), math.sin(math.radians(yaw_deg) / 2)
+    cp, sp = math.cos(math.radians(pitch_deg) / 2), math.sin(math.radians(pitch_deg) / 2)
+    return (cy * sp, sy * cp, -sy * sp, cy * cp)
+
+
+def _pose(msg, x: float, y: float, z: float, q, t_ns: int) -> None:
+    msg.timestamp.FromNanoseconds(t_ns)
+    msg.frame_id = "world"
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
+    msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = q
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, n = n & 0x7F, n >> 7
+        out.append(byte | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+_RAW_DATA_TAG = _varint((RawImage.DESCRIPTOR.fields_by_name["data"].number << 3) | 2)
+
+
+def encode_raw_image(frame: np.ndarray, encoding: str, t_ns: int, frame_id: str = "camera") -> bytes:
+    """A serialized foxglove.RawImage, the pixels copied once (protobuf would copy them twice)."""
+    frame = np.ascontiguousarray(frame)
+    head = RawImage(width=frame.shape[1], height=frame.shape[0], encoding=encoding,
+                    step=frame.shape[1] * (frame.itemsize * (frame.shape[2] if frame.ndim == 3 else 1)),
+                    frame_id=frame_id)
+    head.timestamp.FromNanoseconds(t_ns)
+    return b"".join((head.SerializeToString(), _RAW_DATA_TAG, _varint(frame.nbytes), memoryview(frame).cast("B")))
+
+
+def encode_image(frame: np.ndarray, codec: str, quality: int = 90, t_ns: int = 0):
+    """A frame as a serialized foxglove.RawImage (rgb8) or a foxglove.CompressedImage (png, jpeg)."""
+    if codec == "raw":
+        return encode_raw_image(frame, "rgb8", t_ns)
+    else:
+        from PIL import Image
+
+        buf = io.BytesIO()
+        if codec == "png":
+            Image.fromarray(frame).save(buf, format="PNG", compress_level=1)
+        else:
+            Image.fromarray(frame).save(buf, format="JPEG", quality=quality)
+        msg = CompressedImage(format=codec, data=buf.getvalue(), frame_id="camera")
+    msg.timestamp.FromNanoseconds(t_ns)
+    return msg.SerializeToString()
+
+
+def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str, t_ns: int) -> tuple[Grid, RawImage]:
+    """An (rows, cols) array as foxglove.Grid on the floor plane and as a RawImage."""
+    rows, cols = values.shape
+    cell = start.grid.cell
+    grid = Grid(frame_id="world", column_count=cols, data=np.ascontiguousarray(values).tobytes())
+    grid.timestamp.FromNanoseconds(t_ns)
+    grid.cell_size.x = grid.cell_size.y = cell
+    grid.cell_stride = values.itemsize
+    grid.row_stride = cols * values.itemsize
+    grid.fields.append(PackedElementField(name=kind, offset=0, type=PackedElementField.UINT8 if values.itemsize == 1
+                                          else PackedElementField.UINT16))
+    ox, oz = start.grid.origin
+    grid.pose.position.x, grid.pose.position.y, grid.pose.position.z = ox - cell / 2, 0.0, oz - cell / 2
+    h = math.sqrt(0.5)  # +90 deg about x: the grid's rows run along world +z
+    grid.pose.orientation.x, grid.pose.orientation.w = h, h
+    image = RawImage(width=cols, height=rows, encoding="mono8" if values.itemsize == 1 else "mono16",
+                     step=cols * values.itemsize, data=grid.data, frame_id="map")
+    image.timestamp.FromNanoseconds(t_ns)
+    return grid, image
+
+
+class EpisodeWriter:
+    """One episode's MCAP file; `step()` after every env step, done when it returns True."""
+
+    def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
+                 policy: str, options: RecorderOptions, seed: int = 0) -> None:
+        if not isinstance(start, EpisodeStart) or not isinstance(first, StepRecord):
+            raise ObjnavError("recording needs an ObjectNavEnv's reset records (info['episode_start'] and "
+                              "info['record'])")
+        self.directory, self.record_id, self.options, self.start = directory, record_id, options, start
+        self.policy = policy
+        self.action_names = start.config.action_names
+        self.final = directory / f"{record_id}.mcap"
+        self.part = directory / f".{record_id}.mcap.part"
+        self._file = open(self.part, "wb", buffering=0)
+        self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression])  # chunks cut by flush()
+        self._channels: dict[str, int] = {}
+        self.t = 0
+        g = start.grid
+        self._cells = (g.ij[:, 0] * g.shape[1] + g.ij[:, 1]).astype(np.int64)
+        self.counts = np.zeros(len(self._cells), np.uint16)  # the env's visit counts, as its records give them
+        self._counts_image = np.zeros(g.shape, np.uint16)
+        self.return_intrinsic = 0.0
+        now = time.time_ns()
+        self._write_start(now, seed)
+        self._pending = (obs, first)
+        self.counts[first.cell] = first.cell_visits
+
+    # ----- low level -----
+    def _put(self, topic: str, msg, t_ns: int, message_class=None) -> None:
+        """Write a protobuf message (or its serialized bytes, with `message_class`)."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            cls = message_class or type(msg)
+            schema = self._w.register_schema(cls.DESCRIPTOR.full_name, "protobuf", schema_data(cls))
+            channel = self._w.register_channel(topic, "protobuf", schema)
+            self._channels[topic] = channel
+        data = msg if isinstance(msg, bytes) else msg.SerializeToString()
+        self._w.add_message(channel, t_ns, data, t_ns, self.t)
+
+    def _write_start(self, t_ns: int, seed: int) -> None:
+        s, ep, cfg = self.start, self.start.episode, self.start.config
+        m = rs.EpisodeStart(
+            record_id=self.record_id, episode_id=ep.id, scene=ep.scene, target=ep.object_type,
+            split=ep.split, start_yaw=ep.initial_orientation, start_horizon=s.start_horizon,
+            shortest_path_length=ep.shortest_path_length or 0.0,
+            has_shortest_path=ep.shortest_path_length is not None, difficulty=s.difficulty or "",
+            backend=cfg.sim, noise_seed=s.noise_seed, policy=self.policy, width=cfg.width,
+            height=cfg.height, action_names=list(self.action_names), reward_scheme=cfg.reward.scheme,
+            image_codec=self.options.image_codec, grid_origin_x=s.grid.origin[0], grid_origin_z=s.grid.origin[1],
+            cell_size=s.grid.cell, grid_rows=s.grid.shape[0], grid_cols=s.grid.shape[1],
+            reachable_cells=self._cells.tolist(), n_grid=s.grid.n_grid,
+            env_config_json=json.dumps(config_dict(cfg)), depth=bool(cfg.depth), seed=seed)
+        m.start_position.x, m.start_position.y, m.start_position.z = ep.initial_position
+        for p in ep.shortest_path or ():
+            m.shortest_path.add(x=p[0], y=p[1], z=p[2])
+        poses = PosesInFrame(frame_id="world")
+        poses.timestamp.FromNanoseconds(t_ns)
+        for obj in s.targets:
+            x, y, z = obj.position
+            t = m.targets.add(object_id=obj.object_id, object_type=obj.object_type)
+            t.position.x, t.position.y, t.position.z = x, y, z
+            p = poses.poses.add()
+            p.position.x, p.position.y, p.position.z = x, y, z
+            p.orientation.w = 1.0
+        self._put("/objnav/episode", m, t_ns)
+        floor = np.zeros(s.grid.shape, np.uint8)
+        floor.flat[self._cells] = 255
+        grid, image = _grid_messages(s, floor, "reachable", t_ns)
+        self._put("/map/floor", grid, t_ns)
+        self._put("/map/floor_image", image, t_ns)
+        self._put("/map/targets", poses, t_ns)
+        self._w.flush()  # the header is durable at once: a crash in the first steps leaves a readable file
+
+    def _write_visits(self, t_ns: int) -> None:
+        self._counts_image.flat[self._cells] = self.counts
+        grid, image = _grid_messages(self.start, self._counts_image, "visits", t_ns)
+        self._put("/map/visits", grid, t_ns)
+        self._put("/map/visits_image", image, t_ns)
+
+    def _write_step(self, obs: dict, rec: StepRecord, action: int, outcome: StepRecord | None,
+                    policy_out: dict | None, done: bool, t_ns: int) -> None:
+        x, y, z = rec.position
+        yaw, horizon = float(rec.rotation), float(rec.horizon)
+        codec = self.options.image_codec
+        self._put("/camera/rgb", encode_image(obs["rgb"], codec, self.options.jpeg_quality, t_ns), t_ns,
+                  RawImage if codec == "raw" else CompressedImage)
+        if "depth" in obs:
+            depth = encode_raw_image(np.asarray(obs["depth"][..., 0], dtype="<f4"), "32FC1", t_ns)
+            self._put("/camera/depth", depth, t_ns, RawImage)
+        pose = PoseInFrame()
+        _pose(pose, x, y, z, _quat_yaw_pitch(yaw, horizon), t_ns)  # the camera: yaw, then the horizon
+        self._put("/agent/pose", pose, t_ns)
+        s = rs.Step(step=self.t, action=action, action_name=self.action_names[action] if action >= 0 else "",
+                    target_visible=bool(rec.target_visible), target_seen=bool(rec.target_seen),
+                    cell=int(rec.cell), cell_visits=int(rec.cell_visits),
+                    cells_visited=int(rec.cells_visited), x=x, y=y, z=z, yaw=yaw, horizon=horizon,
+                    path_length=float(rec.path_length),
+                    geodesic_distance=float(rec.geodesic_distance) if rec.geodesic_distance is not None
+                    else math.nan, done=done)
+        if outcome is not None:  # the action taken from this observation and what it earned
+            s.reward = float(outcome.reward)
+            s.last_action_success = bool(outcome.last_action_success)
+            for key, name in BREAKDOWN_FIELDS.items():
+                setattr(s, name, outcome.reward_breakdown[key])
+            n_grid = outcome.n_grid
+            s.count_bonus = 1.0 / (outcome.cell_visits * n_grid)
+            s.delta_bonus = (1.0 / n_grid) if outcome.cell_visits == 1 else 0.0
+            if outcome.intrinsic_inputs is not None:
+                s.intrinsic_gate = outcome.intrinsic_inputs["gate"]
+        if policy_out:
+            s.has_policy = True
+            if "log_prob" in policy_out:
+                s.log_prob = float(policy_out["log_prob"])
+            if "action_probs" in policy_out:
+                s.action_probs.extend(np.asarray(policy_out["action_probs"], np.float32).tolist())
+            if "values" in policy_out:
+                s.values.extend(np.asarray(policy_out["values"], np.float32).ravel().tolist())
+            for key in ("rnd_error", "ngu_alpha"):
+                if key in policy_out:
+                    setattr(s, key, float(policy_out[key]))
+            if "intrinsic_reward" in policy_out:
+                s.r_intrinsic = float(policy_out["intrinsic_reward"])
+                self.return_intrinsic += s.r_intrinsic
+        self._put("/objnav/step", s, t_ns)
+
+    # ----- API -----
+    def step(self, action: int, obs: dict, record: StepRecord, end: EpisodeEnd | None = None,
+             policy_out: dict | None = None) -> bool:
+        """Record the pending observation with `action` and its outcome (`record`, the env's record
+        of the observation the action led to; `end` when the episode ended); True when done."""
+        t_ns = time.time_ns()
+        prev_obs, prev = self._pending
+        self._write_step(prev_obs, prev, int(action), record, policy_out, False, t_ns)
+        self.t += 1
+        self.counts[record.cell] = record.cell_visits
+        self._pending = (obs, record)
+        done = end is not None
+        if self.t % self.options.visits_every == 0 and not done:
+            self._write_visits(t_ns)
+        if done:
+            self._finish(obs, record, end, t_ns)
+            return True
+        if self.t % self.options.flush_every == 0:
+            self._w.flush()
+        return False
+
+    def _finish(self, obs: dict, record: StepRecord, end: EpisodeEnd, t_ns: int) -> None:
+        self._write_step(obs, record, -1, None, None, True, t_ns)
+        self._write_visits(t_ns)
+        summary = rs.summary_message(success=end.success, spl=end.spl, path_length=record.path_length,
+                                     steps=end.episode_length, return_total=end.return_total,
+                                     return_intrinsic=self.return_intrinsic, ended_by=end.ended_by,
+                                     shortest_path_length=end.shortest_path_length,
+                                     cells_visited=record.cells_visited, target_seen=record.target_seen)
+        self._put("/objnav/summary", summary, t_ns)
+        self.summary = summary
+        self._w.finish()
+        self._file.close()
+        os.replace(self.part, self.final)
+
+    def abort(self) -> None:
+        """Leave the file as a truncated `.part` (what a crash would leave), flushed."""
+        try:
+            self._w.flush()
+            self._file.close()
+        except (OSError, ValueError):
+            pass
+
+    def index_row(self) -> dict:
+        ep, m = self.start.episode, self.summary
+        return {"record_id": self.record_id, "episode_id": ep.id, "scene": ep.scene, "target": ep.object_type,
+                "split": ep.split, "difficulty": self.start.difficulty, "policy": self.policy,
+                "backend": self.start.config.sim, "steps": m.steps, "success": m.success, "spl": m.spl,
+                "path_length": m.path_length, "shortest_path_length": ep.shortest_path_length,
+                "return_total": m.return_total, "ended_by": m.ended_by, "status": "complete",
+                "file": f"episodes/{self.final.name}", "bytes": self.final.stat().st_size}
+
+
+class RecordingWriter:
+    """A recording directory: `begin()` an episode per reset, the index on `close()`."""
+
+    def __init__(self, directory: str | Path, options: RecorderOptions = RecorderOptions(),
+                 meta: dict | None = None, prefix: str = "", index_every: int = 100) -> None:
+        self.directory = Path(directory)
+        self.episodes_dir = self.directory / "episodes"
+        self.episodes_dir.mkdir(parents=True, exist_ok=True)
+        self.options, self.prefix, self.index_every = options, prefix, index_every
+        self.rows: list[dict] = []
+        self.bytes = 0
+        self._seq = 0
+        if meta is not None:
+            meta = {**meta, "recorder": asdict(options)}
+            tmp = self.directory / ".recording.json.tmp"
+            tmp.write_text(json.dumps(meta, indent=2, default=str))
+            os.replace(tmp, self.directory / "recording.json")
+
+    def begin(self, start: EpisodeStart, obs: dict, first: StepRecord, policy: str, seq: int | None = None,
+              seed: int = 0) -> EpisodeWriter:
+        """A new episode file from an env's reset: its EpisodeStart, observation and StepRecord."""
+        seq = self._seq if seq is None else seq
+        self._seq = max(self._seq, seq) + 1
+        record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
+        return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed)
+
+    def finished(self, episode: EpisodeWriter) -> dict:
+        row = episode.index_row()
+        self.rows.append(row)
+        self.bytes += row["bytes"]
+        if self.index_every and len(self.rows) % self.index_every == 0:
+            write_index(self.directory, self.rows)
+        return row
+
+    def close(self) -> Path:
+        return write_index(self.directory, self.rows)

@@ -1,0 +1,88 @@
+"""`make demo`: the toolkit's main job end to end on what this machine has.
+
+1. Dataset analysis of RoboTHOR 2021 (difficulty splits, path-length figure) when the episodes
+   are found; otherwise it says how to fetch them.
+2. Record expert and random episodes with the embedded simulator (MCAP + index).
+3. Write them as a Rerun .rrd and as top-down PNG figures, and say how to open them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from objnav_data.cli import lengths, splits
+from objnav_data.dataset.episodes import default_dataset_dir
+from objnav_data.errors import ObjnavError
+
+
+def analyse_robothor(dataset_dir: Path, out: Path) -> list[Path]:
+    written = []
+    for split in ("train", "val", "test"):
+        report = splits.analyse(dataset_dir, split)
+        print(splits.format_report(report), end="\n\n")
+        written += splits.write_tables(report, out / "robothor-2021")
+    per_split = {s: lengths.split_lengths(dataset_dir, s) for s in ("train", "val")}
+    written.append(lengths.plot_lengths(per_split, out / "robothor-2021" / "path_lengths_train_val.png"))
+    return written
+
+
+def record_and_view(out: Path) -> list[Path]:
+    from viewers.cli import save_rrd
+    from viewers.episode_png import save_figure
+
+    from objnav_data.recording.rollouts import RecordConfig, record
+    from objnav_data.recording import Recording
+
+    written = []
+    for policy, n in (("expert", 4), ("random", 2)):
+        config = RecordConfig(out=str(out / f"recording-{policy}"), policy=policy, episodes=n, num_scenes=2,
+                              size=224, seed=1)
+        s = record(config)
+        print(f"{policy}: {s['episodes']} episodes, {s['steps']} steps, success {s['success']:.2f}, "
+              f"SPL {s['spl']:.2f}, {s['bytes'] / 1e6:.1f} MB")
+        written.append(out / f"recording-{policy}")
+    expert, random = Recording(written[0]), Recording(written[1])
+    files = [written[0] / f for f in expert.index.column("file").to_pylist()] + \
+            [written[1] / f for f in random.index.column("file").to_pylist()]
+    written.append(save_rrd(files, out / "episodes.rrd"))
+    from objnav_data.recording import read_episode
+
+    episodes = [read_episode(f, frames=False) for f in files]
+    written.append(save_figure(episodes[:4], out / "trajectories_expert.png"))
+    written.append(save_figure([episodes[0], episodes[4]], out / "trajectories_expert_vs_random.png"))
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="objnav-demo")
+    parser.add_argument("--out", type=Path, default=Path("out/demo"))
+    parser.add_argument("--dataset", type=Path, default=None, help="RoboTHOR 2021 dataset directory")
+    args = parser.parse_args(argv)
+    dataset_dir = args.dataset or default_dataset_dir()
+    written: list[Path] = []
+    try:
+        if dataset_dir is None:
+            print("RoboTHOR 2021 episodes not found: fetch them with\n"
+                  "  .venv/bin/objnav-data fetch robothor-2021 --dest data/robothor-2021\n"
+                  "or set OBJNAV_ROBOTHOR_DIR to a directory holding SPLIT/episodes/*.json.gz")
+        else:
+            print(f"== RoboTHOR 2021 dataset analysis ({dataset_dir})")
+            written += analyse_robothor(dataset_dir, args.out)
+        print("== recording rollouts with the embedded simulator")
+        written += record_and_view(args.out)
+    except ObjnavError as exc:
+        print(f"objnav-demo: error: {exc}", file=sys.stderr)
+        return 2
+    print("== outputs")
+    for path in written:
+        print(f"  {path}")
+    print(f"all outputs are under {args.out.resolve()}")
+    print(f"open the episodes: .venv/bin/rerun {args.out / 'episodes.rrd'}   (or, without a display: "
+          f".venv/bin/objnav-view {args.out / 'recording-expert'} --serve-web, then the printed URL)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
