@@ -67,8 +67,8 @@ def _describe(tp) -> str:
     return str(tp)
 
 
-def _convert(tp, value, key: str):
-    """`value` as type `tp`, or ConfigError naming `key`."""
+def _convert(tp, value, key: str, base=None):
+    """`value` as type `tp`, or ConfigError naming `key`; `base` is a section's starting instance."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)
@@ -86,7 +86,7 @@ def _convert(tp, value, key: str):
             return value
         if isinstance(value, str) and getattr(tp, "NAME_FIELD", None):
             value = {tp.NAME_FIELD: value}
-        return from_dict(tp, value, prefix=f"{key}.")
+        return from_dict(tp, value, prefix=f"{key}.", base=base)
     if tp is bool:
         if isinstance(value, bool):
             return value
@@ -138,18 +138,40 @@ def _resolve_aliases(cls, data: dict, prefix: str) -> dict:
     return data
 
 
-def from_dict(cls, data, prefix: str = ""):
-    """An instance of dataclass `cls` from a mapping; unknown keys and wrong types are errors."""
+def _field_default(cls, name: str):
+    f = next(f for f in fields(cls) if f.name == name)
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def from_dict(cls, data, prefix: str = "", base=None):
+    """An instance of dataclass `cls` from a mapping; unknown keys and wrong types are errors.
+
+    Keys not given take `base`'s values (the enclosing section's default instance, so a run's
+    `env:` section starts from the run's env defaults, not EnvConfig's), except where the mapping
+    picks another variant (`NAME_FIELD`), which starts from that variant's own defaults.
+    """
     if not isinstance(data, dict):
         raise ConfigError(prefix.rstrip(".") or "config", f"takes a mapping of keys to values, got {data!r}")
     data = _resolve_aliases(cls, data, prefix)
+    name_field = getattr(cls, "NAME_FIELD", None)
+    if base is not None and name_field in data and data[name_field] != getattr(base, name_field):
+        base = None
     hints = _hints(cls)
     known = [f.name for f in fields(cls) if f.init]
-    values = {}
-    for k, v in data.items():
+    for k in data:
         if k not in known:
             raise ConfigError(prefix + str(k), f"unknown key; known: {', '.join(known)}")
-        values[k] = _convert(hints[k], v, prefix + k)
+    values = {}
+    for k in known:
+        if k in data:
+            inner = getattr(base, k) if base is not None else _field_default(cls, k)
+            values[k] = _convert(hints[k], data[k], prefix + k, inner if is_dataclass(hints[k]) else None)
+        elif base is not None:
+            values[k] = getattr(base, k)
     try:
         build = getattr(cls, "build", None)
         return build(**values) if build is not None else cls(**values)
@@ -201,10 +223,13 @@ def apply(cls, data: dict, key: str, value, where: str) -> None:
     node[name] = value
 
 
-def with_settings(cfg, settings: list[str], where: str = "--set"):
-    """`--set KEY=VALUE` overrides (dotted keys, VALUE as YAML), type-checked like a YAML file."""
+def with_settings(cfg, settings: list[str], given: list[tuple[str, object, str]] = (), where: str = "--set"):
+    """`given` (key, value, which flag) pairs, then `--set KEY=VALUE` overrides (dotted keys, VALUE as
+    YAML), type-checked like a YAML file; the config is checked once, with all of them applied."""
     cls = type(cfg)
     data = to_dict(cfg)
+    for key, value, flag in given:
+        apply(cls, data, key, value, flag)
     for item in settings:
         key, sep, text = item.partition("=")
         if not sep or not key:
@@ -277,8 +302,8 @@ def add_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls, fl
             parser.add_argument(flag.name, dest=dest, default=None, help=text, metavar=name.upper())
 
 
-def flag_settings(cls, args: argparse.Namespace, flags: list[Flag]) -> list[tuple[str, object]]:
-    """(key, value) for every flag given on the command line; a value is read as YAML, except
+def flag_values(cls, args: argparse.Namespace, flags: list[Flag]) -> list[tuple[str, object, str]]:
+    """(key, value, flag) for every flag given on the command line; a value is read as YAML, except
     for string fields, which take the text as it is."""
     out = []
     for flag in flags:
@@ -294,17 +319,8 @@ def flag_settings(cls, args: argparse.Namespace, flags: list[Flag]) -> list[tupl
                 value = yaml.safe_load(value)
             except yaml.YAMLError:
                 raise ConfigError(flag.keys[0], f"{flag.name} {value!r} is not a value") from None
-        out += [(k, value) for k in flag.keys]
+        out += [(k, value, flag.name) for k in flag.keys]
     return out
-
-
-def with_flags(cfg, args: argparse.Namespace, flags: list[Flag]):
-    cls = type(cfg)
-    data = to_dict(cfg)
-    for key, value in flag_settings(cls, args, flags):
-        flag = next(f.name for f in flags if key in f.keys)
-        apply(cls, data, key, value, flag)
-    return from_dict(cls, data)
 
 
 class OneLineParser(argparse.ArgumentParser):

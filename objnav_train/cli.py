@@ -1,64 +1,111 @@
 """`objnav-train`: train (`--source live`, or `--source replay DIR...`), `objnav-train eval RUN|CKPT`,
-`objnav-train plot RUN`."""
+`objnav-train plot RUN`, `objnav-train features DIR`.
+
+Flags are derived from `TrainConfig`'s fields; `--config FILE.yaml` and `--set KEY=VALUE` reach
+every field (`--set reward.r_expl=7`, `--set env.n_actions=4`, `--set ppo.entropy_coef=0.02`).
+Every bad input is one line on stderr and exit status 2.
+"""
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
+from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, with_settings
 
-from objnav_train.config import TrainConfig, config_from_dict, config_to_dict, load_config, with_overrides, with_settings
+from .config import TrainConfig, config_from_dict, load_config
+
+FLAGS = [
+    Flag("--source", ("source",), "live or replay"),
+    Flag("--sim", ("env.sim",), "embedded or thor"),
+    Flag("--model", ("model.name",), "rgb-resnet18, rgbd-resnet18 or cnn"),
+    Flag("--encoder-weights", ("model.encoder_weights",), "imagenet (local torch cache), PATH, or random"),
+    Flag("--reward", ("env.reward.scheme",), "reward scheme, with the study's coefficients"),
+    Flag("--steps", ("steps",), "environment steps in all"),
+    Flag("--workers", ("workers",)),
+    Flag("--rollout", ("rollout",), "steps per worker per update"),
+    Flag("--record", ("record",), "record every rollout step to this recording directory"),
+    Flag("--out", ("out",), "run directory"),
+    Flag("--seed", ("seed",)),
+    Flag("--dataset-dir", ("env.dataset_dir",), "RoboTHOR-format episodes"),
+    Flag("--size", ("env.width", "env.height"), "frame width and height"),
+    Flag("--checkpoint-every", ("checkpoint_every",), "updates"),
+    Flag("--val-every", ("val_every",), "updates (0: only at the end)"),
+    Flag("--val-episodes", ("val_episodes",)),
+    Flag("--num-minibatches", ("ppo.num_minibatches",)),
+    Flag("--init", ("init",), "start from this checkpoint's (or run directory's) agent weights"),
+    Flag("--init-encoder", ("init_encoder",), "take only the encoder's weights from this checkpoint or run"),
+    Flag("--freeze-encoder", ("model.freeze_encoder",), "cnn: keep the encoder fixed"),
+    Flag("--initial-stop-prob", ("model.initial_stop_prob",), "Stop's probability under the initial policy"),
+]
+REPLAY_FLAGS = [
+    Flag("--objective", ("replay.objective",), "ppo (recorded log-probs and values) or bc (behaviour cloning)"),
+    Flag("--inflection-weighting", ("replay.inflection_weighting",), "bc: weight N/n_I where the action changes"),
+    Flag("--replay-batch", ("replay.batch",), "recorded steps per update (whole episodes)"),
+    Flag("--features", ("replay.features",), "train on stored encoder features (objnav-train features DIR)"),
+]
 
 
-def train_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="objnav-train", description="Train ObjectNav agents with PPO "
-                                "(subcommands: eval RUN|CKPT, plot RUN).")
-    p.add_argument("--config", type=Path, help="YAML config (configs/*.yaml); flags override it")
-    p.add_argument("--source", choices=["live", "replay"])
-    p.add_argument("--sim", choices=["embedded", "thor"])
-    p.add_argument("--model", choices=["rgb-resnet18", "rgbd-resnet18", "cnn"])
-    p.add_argument("--encoder-weights", help="imagenet (local torch cache), PATH to a state dict, or random")
-    p.add_argument("--reward")
-    p.add_argument("--steps", type=int, help="environment steps in all")
-    p.add_argument("--workers", type=int)
-    p.add_argument("--rollout", type=int, help="steps per worker per update")
-    p.add_argument("--record", help="record every rollout step to this recording directory")
-    p.add_argument("--out", help="run directory")
+def train_parser() -> OneLineParser:
+    p = OneLineParser(prog="objnav-train", description="Train ObjectNav agents with PPO "
+                      "(subcommands: eval RUN|CKPT, plot RUN, features DIR).")
+    p.add_argument("--config", type=Path, help="YAML TrainConfig (configs/*.yaml); flags and --set override it")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a run from its last checkpoint")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--dataset-dir")
-    p.add_argument("--size", type=int, help="frame width and height")
-    p.add_argument("--checkpoint-every", type=int)
-    p.add_argument("--val-every", type=int)
-    p.add_argument("--val-episodes", type=int)
-    p.add_argument("--num-minibatches", type=int)
-    p.add_argument("--init", help="start from this checkpoint's (or run directory's) agent weights")
-    p.add_argument("--init-encoder", help="take only the encoder's weights from this checkpoint or run directory")
-    p.add_argument("--freeze-encoder", action="store_true", default=None,
-                   help="cnn: keep the encoder fixed (the ResNet18 models always do)")
-    p.add_argument("--initial-stop-prob", type=float,
-                   help="Stop's probability under the initial policy (default: all actions equally likely)")
+    add_flags(p, TrainConfig, FLAGS)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override any config field, e.g. --set n_actions=4 --set ppo.entropy_coef=0.02 "
-                        "(repeatable; applied after the flags above)")
+                   help="override any config field, e.g. --set env.n_actions=4 --set reward.r_expl=7 "
+                        "(repeatable; applied after the flags)")
     r = p.add_argument_group("replay (--source replay DIR [DIR...])")
     r.add_argument("recordings", nargs="*", metavar="DIR", help="recording directories to train from")
-    r.add_argument("--objective", choices=["ppo", "bc"],
-                   help="ppo: PPO with the recorded log-probs and values; bc: behaviour cloning")
-    r.add_argument("--inflection-weighting", action="store_true", default=None,
-                   help="bc: weight N/n_I on steps whose action differs from the previous one")
-    r.add_argument("--replay-batch", type=int, help="recorded steps per update (whole episodes)")
-    r.add_argument("--features", action="store_true", default=None,
-                   help="train on stored encoder features (objnav-data features DIR --model M)")
+    add_flags(r, TrainConfig, REPLAY_FLAGS)
     return p
 
 
-def eval_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="objnav-train eval")
+def config_from_args(args) -> tuple[TrainConfig, bool]:
+    """The run's config: YAML (or the resumed run's), then the flags, then `--set`; and whether it resumes."""
+    if args.resume:
+        cfg = load_config(args.resume / "config.yaml")
+    else:
+        cfg = load_config(args.config) if args.config else TrainConfig()
+    given = flag_values(TrainConfig, args, FLAGS + REPLAY_FLAGS)
+    if args.recordings:
+        given.append(("replay.recordings", list(args.recordings), "DIR"))
+    if args.resume:
+        given.append(("out", str(args.resume), "--resume"))
+    return with_settings(cfg, args.set, given), bool(args.resume)
+
+
+def run_train(argv: list[str]) -> int:
+    from .run import train
+
+    cfg, resume = config_from_args(train_parser().parse_args(argv))
+    result = train(cfg, resume=resume)
+    unit = "recorded steps" if cfg.source == "replay" else "env steps"
+    print(f"done: {result['updates']} updates, {result['env_steps']} {unit} -> {cfg.out} "
+          f"(metrics.parquet, checkpoints/, objnav-train plot {cfg.out})")
+    return 0
+
+
+def load_agent(target: Path):
+    """(agent, its run's config, the checkpoint file) of a run directory or a .pt file."""
+    from . import checkpoint
+    from .models import agent_from_meta
+
+    path = checkpoint.checkpoint_path(target)
+    if not path.exists():
+        raise ObjnavError(f"{target}: no checkpoint (checkpoints/best.pt or latest.pt)")
+    state = checkpoint.load(path, "eval")
+    agent = agent_from_meta(state["model"])  # the weights come from the checkpoint
+    agent.load_state_dict(state["agent"])
+    return agent, config_from_dict(state["config"]), path
+
+
+def eval_parser() -> OneLineParser:
+    p = OneLineParser(prog="objnav-train eval")
     p.add_argument("target", type=Path, help="a run directory (its best checkpoint, else latest) or a .pt file")
-    p.add_argument("--split", default="val", help="val, train, or both (side by side with the gap)")
+    p.add_argument("--split", default="val", choices=["val", "train", "both"],
+                   help="val, train, or both (side by side with the gap)")
     p.add_argument("--episodes", type=int, default=None,
                    help="at most this many episodes per split, spread evenly over its scenes")
     p.add_argument("--record", help="record the evaluation episodes here")
@@ -67,72 +114,18 @@ def eval_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_train(argv: list[str]) -> int:
-    args = train_parser().parse_args(argv)
-    from objnav_train.trainer import Trainer
-
-    if args.resume:
-        path = args.resume / "config.yaml"
-        cfg = load_config(path)
-        resume = True
-    else:
-        cfg = load_config(args.config) if args.config else TrainConfig()
-        resume = False
-    cfg = with_overrides(cfg, source=args.source, sim=args.sim, model=args.model, encoder_weights=args.encoder_weights,
-                         reward=args.reward, steps=args.steps, workers=args.workers, rollout=args.rollout,
-                         record=args.record, out=args.out if not resume else str(args.resume), seed=args.seed,
-                         dataset_dir=args.dataset_dir, width=args.size, height=args.size,
-                         checkpoint_every=args.checkpoint_every, val_every=args.val_every,
-                         val_episodes=args.val_episodes, ppo_num_minibatches=args.num_minibatches, init=args.init,
-                         init_encoder=args.init_encoder, freeze_encoder=args.freeze_encoder,
-                         initial_stop_prob=args.initial_stop_prob,
-                         replay=tuple(args.recordings) or None, objective=args.objective,
-                         inflection_weighting=args.inflection_weighting, replay_batch=args.replay_batch,
-                         features=args.features)
-    cfg = with_settings(cfg, args.set)
-    if cfg.source == "live" and args.recordings:
-        raise ObjnavError(f"recording directories {args.recordings} given with --source live; "
-                          "add --source replay to train from them")
-    import yaml
-
-    trainer = Trainer(cfg)
-    print("config:\n" + yaml.safe_dump(config_to_dict(trainer.cfg), sort_keys=False))
-    result = trainer.train(resume=resume)
-    unit = "recorded steps" if cfg.source == "replay" else "env steps"
-    print(f"done: {result['updates']} updates, {result['env_steps']} {unit} -> {cfg.out} "
-          f"(metrics.parquet, checkpoints/, objnav-train plot {cfg.out})")
-    return 0
-
-
-def load_agent(target: Path):
-    import torch
-
-    from objnav_train.models import ModelConfig, make_agent
-
-    from objnav_train.trainer import checkpoint_path
-
-    path = checkpoint_path(target)
-    if not path.exists():
-        raise ObjnavError(f"{target}: no checkpoint (checkpoints/best.pt or latest.pt)")
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    mcfg = ModelConfig(**{**state["model"], "encoder_weights": "random"})  # weights come from the checkpoint
-    agent = make_agent(mcfg)
-    agent.load_state_dict(state["agent"])
-    return agent, config_from_dict(state["config"]), path
-
-
 def run_eval(argv: list[str]) -> int:
     args = eval_parser().parse_args(argv)
-    from objnav_train.evaluate import breakdown_table, evaluate_agent, format_table, write_eval
-    from objnav_train.trainer import env_config_for
+    from .evaluate import breakdown_table, evaluate_agent, format_table, write_eval
 
+    if args.episodes is not None and args.episodes < 1:
+        raise ObjnavError(f"--episodes {args.episodes}: must be at least 1 (or left out for all)")
     agent, cfg, path = load_agent(args.target)
     splits = ["train", "val"] if args.split == "both" else [args.split]
     rows = {}
     for split in splits:
         print(f"evaluating {path} on {split}...")
-        r = evaluate_agent(agent, env_config_for(cfg, split=split, order="sequential"), episodes=args.episodes,
-                           seed=cfg.seed + 777, greedy=args.greedy,
+        r = evaluate_agent(agent, cfg.val_env(split), episodes=args.episodes, seed=cfg.seed + 777, greedy=args.greedy,
                            record=f"{args.record}/{split}" if args.record else None, log=print)
         rows[split] = r["rows"]
         print(f"{split}: success {r['success']:.3f}, SPL {r['spl']:.3f} over {r['episodes']} episodes")
@@ -143,23 +136,48 @@ def run_eval(argv: list[str]) -> int:
     return 0
 
 
+def run_plot(argv: list[str]) -> int:
+    from .plots import plot_run
+
+    p = OneLineParser(prog="objnav-train plot")
+    p.add_argument("run", type=Path)
+    p.add_argument("--out", type=Path)
+    a = p.parse_args(argv)
+    print(f"wrote {plot_run(a.run, a.out)}")
+    return 0
+
+
+def run_features(argv: list[str]) -> int:
+    from .features import compute_features
+
+    p = OneLineParser(prog="objnav-train features", description="compute frozen-encoder features once and store "
+                      "them with a recording, so replay training skips the encoder")
+    p.add_argument("directory", type=Path, help="a recording directory")
+    p.add_argument("--model", default="rgb-resnet18", choices=["rgb-resnet18", "rgbd-resnet18"])
+    p.add_argument("--encoder-weights", default="imagenet",
+                   help="imagenet (local torch cache), PATH to a ResNet18 state dict, or random")
+    p.add_argument("--batch", type=int, default=32, help="frames per encoder call")
+    p.add_argument("--seed", type=int, default=0, help="torch seed (the weights of --encoder-weights random)")
+    a = p.parse_args(argv)
+    if a.batch < 1:
+        raise ObjnavError(f"--batch {a.batch}: must be at least 1")
+    s = compute_features(a.directory, a.model, a.encoder_weights, batch=a.batch, seed=a.seed)
+    print(f"{s['folder']}: features of {s['episodes']} episodes ({s['computed_frames']} frames computed now); "
+          f"{s['bytes_per_step']:,} bytes per step (float16 512x7x7), against "
+          f"{s['recording_bytes_per_step']:,.0f} bytes per step for the episode files")
+    return 0
+
+
+SUBCOMMANDS = {"eval": run_eval, "plot": run_plot, "features": run_features}
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    name = argv[0] if argv and argv[0] in SUBCOMMANDS else None
     try:
-        if argv and argv[0] == "eval":
-            return run_eval(argv[1:])
-        if argv and argv[0] == "plot":
-            from objnav_train.plots import plot_run
-
-            p = argparse.ArgumentParser(prog="objnav-train plot")
-            p.add_argument("run", type=Path)
-            p.add_argument("--out", type=Path)
-            a = p.parse_args(argv[1:])
-            print(f"wrote {plot_run(a.run, a.out)}")
-            return 0
-        return run_train(argv)
+        return SUBCOMMANDS[name](argv[1:]) if name else run_train(argv)
     except ObjnavError as exc:
-        print(f"objnav-train: error: {exc}", file=sys.stderr)
+        print(f"objnav-train{' ' + name if name else ''}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("objnav-train: interrupted; resume with --resume RUN_DIR", file=sys.stderr)

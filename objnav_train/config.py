@@ -1,26 +1,48 @@
-"""`TrainConfig`: one typed dataclass per run, loadable from YAML, overridden from the command line,
-printed in full at the start and saved with the run (`config.yaml`)."""
+"""`TrainConfig`: one typed tree per run, holding the env's config (with its reward), the model's,
+PPO's and the replay source's; loaded from YAML, overridden from the command line (`--set
+KEY=VALUE` reaches every field, `reward.r_expl` included), printed in full at the start and
+saved with the run (`config.yaml`)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
-import yaml
+from objnav_data.env import EnvConfig
+from objnav_data.env.config import SPLITS
+from objnav_data.typed_config import check, from_dict, load_yaml, save_yaml, to_dict
 
-from objnav_data.errors import ObjnavError
+from .models import ModelConfig
+from .ppo import PPOConfig
 
-from objnav_train.ppo import PPOConfig
+SOURCES = ("live", "replay")
+OBJECTIVES = ("ppo", "bc")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Training from recordings (`--source replay DIR...`)."""
+
+    recordings: tuple[str, ...] = ()  # recording directories
+    objective: str = "ppo"  # ppo (recorded log-probs and values) | bc (behaviour cloning)
+    inflection_weighting: bool = False  # bc: weight N/n_I where the action changes
+    batch: int = 1024  # recorded steps per update (whole episodes, at least this many)
+    prefetch: int = 16  # episodes decoded ahead of the learner
+    features: bool = False  # train on stored encoder features (objnav-train features DIR --model M)
+
+    def __post_init__(self) -> None:
+        check(self.objective in OBJECTIVES, "objective", f"must be ppo or bc, got {self.objective!r}")
+        check(self.batch >= 1, "batch", f"must be at least 1, got {self.batch!r}")
+        check(self.prefetch >= 1, "prefetch", f"must be at least 1, got {self.prefetch!r}")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """A training run. `env.seed` is the run's `seed`, and `env.depth` follows the model."""
+
     out: str = "runs/objnav"
     source: str = "live"  # live | replay (train from recordings)
-    sim: str = "embedded"  # embedded | thor
-    model: str = "cnn"  # rgb-resnet18 | rgbd-resnet18 | cnn
-    encoder_weights: str = "imagenet"  # imagenet (local cache) | PATH | random
-    reward: str = "sparse"
     steps: int = 200_000  # environment steps in all (the study's budgets: 10M, 20M, 50M)
     budget: str = ""  # a name for the budget, e.g. "study-50M"
     workers: int = 2
@@ -30,42 +52,43 @@ class TrainConfig:
     checkpoint_every: int = 10  # updates
     val_every: int = 0  # updates between validations (0: only at the end)
     val_episodes: int = 48
-    record: str | None = None  # write every rollout step to this recording directory
-    # environment
-    dataset_dir: str | None = None  # RoboTHOR-format episodes; None: procedural scenes on the fly
-    split: str = "train"
     val_split: str = "val"
-    procedural_scenes: int = 8
-    episodes_per_scene: int = 24
-    difficulties: tuple[str, ...] = ()
-    width: int = 64
-    height: int = 64
-    n_actions: int = 6
-    max_steps: int = 500
-    initial_stop_prob: float = 0.0  # Stop's probability under the initial policy; 0: all actions equally likely
+    record: str | None = None  # write every rollout step to this recording directory
     init: str | None = None  # start from this checkpoint's (or run directory's) agent weights
     init_encoder: str | None = None  # take only the encoder's weights from this checkpoint (or run directory)
-    freeze_encoder: bool = False  # cnn: keep the encoder fixed, as the ResNet18 models keep theirs
-    # replay (--source replay)
-    replay: tuple[str, ...] = ()  # recording directories
-    objective: str = "ppo"  # ppo (recorded log-probs and values) | bc (behaviour cloning)
-    inflection_weighting: bool = False  # bc: weight N/n_I where the action changes
-    replay_batch: int = 1024  # recorded steps per update (whole episodes, at least this many)
-    replay_prefetch: int = 16  # episodes decoded ahead of the learner
-    features: bool = False  # train on stored encoder features (objnav-data features DIR --model M)
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(width=64, height=64))
+    model: ModelConfig = field(default_factory=ModelConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+
+    ALIASES: ClassVar[dict[str, str]] = {"reward": "env.reward"}
 
     def __post_init__(self) -> None:
-        if self.source not in ("live", "replay"):
-            raise ObjnavError(f"--source must be live or replay, got {self.source!r}")
-        if self.workers < 1 or self.rollout < 1 or self.steps < 1:
-            raise ObjnavError("--workers, --rollout and --steps must be at least 1")
-        if self.objective not in ("ppo", "bc"):
-            raise ObjnavError(f"--objective must be ppo or bc, got {self.objective!r}")
-        if self.replay_batch < 1:
-            raise ObjnavError("--replay-batch must be at least 1")
-        object.__setattr__(self, "difficulties", tuple(self.difficulties))
-        object.__setattr__(self, "replay", tuple(self.replay))
+        check(self.source in SOURCES, "source", f"must be live or replay, got {self.source!r}")
+        check(1 <= self.steps <= 10**12, "steps", f"must be from 1 to 10**12, got {self.steps!r}")
+        check(1 <= self.workers <= 1024, "workers", f"must be from 1 to 1024, got {self.workers!r}")
+        check(self.rollout >= 1, "rollout", f"must be at least 1, got {self.rollout!r}")
+        check(0 <= self.seed < 2**31, "seed", f"must be from 0 to 2**31 - 1, got {self.seed!r}")
+        check(1 <= self.threads <= 256, "threads", f"must be from 1 to 256, got {self.threads!r}")
+        check(self.checkpoint_every >= 1, "checkpoint_every", f"must be at least 1, got {self.checkpoint_every!r}")
+        check(self.val_every >= 0, "val_every", f"must be 0 (only at the end) or more, got {self.val_every!r}")
+        check(self.val_episodes >= 1, "val_episodes", f"must be at least 1, got {self.val_episodes!r}")
+        check(self.val_split in SPLITS, "val_split", f"must be one of {', '.join(SPLITS)}, got {self.val_split!r}")
+        seq = self.ppo.seq_len
+        check(self.source == "replay" or not seq or self.rollout % seq == 0, "ppo.seq_len",
+              f"must divide rollout ({self.rollout}), got {seq}")
+        if self.source == "replay":
+            check(bool(self.replay.recordings), "replay.recordings",
+                  "--source replay needs recording directories: objnav-train --source replay DIR [DIR...]")
+        else:
+            check(not self.replay.recordings, "replay.recordings",
+                  f"recordings {list(self.replay.recordings)} given with --source live; add --source replay to "
+                  "train from them")
+        check(self.env.seed in (0, self.seed), "env.seed", f"is the run's seed ({self.seed}); set seed instead")
+        depth = self.model.name == "rgbd-resnet18"
+        check(depth or not self.env.depth, "env.depth", f"the {self.model.name} model takes no depth frames; "
+                                                        "use model rgbd-resnet18")
+        object.__setattr__(self, "env", replace(self.env, seed=self.seed, depth=depth))
 
     @property
     def batch(self) -> int:
@@ -73,93 +96,24 @@ class TrainConfig:
 
     @property
     def n_updates(self) -> int:
-        return max(1, self.steps // (self.replay_batch if self.source == "replay" else self.batch))
+        return max(1, self.steps // (self.replay.batch if self.source == "replay" else self.batch))
+
+    def val_env(self, split: str | None = None) -> EnvConfig:
+        """The env of validation and evaluation: episodes in order, the same frames and rewards."""
+        return replace(self.env, split=split or self.val_split, order="sequential")
 
 
 def config_to_dict(cfg: TrainConfig) -> dict:
-    d = asdict(cfg)
-    d["difficulties"] = list(cfg.difficulties)
-    d["replay"] = list(cfg.replay)
-    return d
+    return to_dict(cfg)
 
 
 def config_from_dict(values: dict) -> TrainConfig:
-    known = {f.name for f in fields(TrainConfig)}
-    unknown = set(values) - known
-    if unknown:
-        raise ObjnavError(f"unknown config key(s) {sorted(unknown)}; known: {sorted(known)}")
-    values = dict(values)
-    ppo = values.pop("ppo", None) or {}
-    known_ppo = {f.name for f in fields(PPOConfig)}
-    bad = set(ppo) - known_ppo
-    if bad:
-        raise ObjnavError(f"unknown ppo key(s) {sorted(bad)}; known: {sorted(known_ppo)}")
-    return TrainConfig(**values, ppo=PPOConfig(**ppo))
+    return from_dict(TrainConfig, values)
 
 
 def load_config(path: str | Path) -> TrainConfig:
-    path = Path(path)
-    if not path.is_file():
-        raise ObjnavError(f"{path}: no such config file")
-    data = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(data, dict):
-        raise ObjnavError(f"{path}: a config is a YAML mapping of keys to values")
-    return config_from_dict(data)
+    return load_yaml(TrainConfig, path)
 
 
 def save_config(cfg: TrainConfig, path: str | Path) -> None:
-    Path(path).write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
-
-
-def with_overrides(cfg: TrainConfig, **overrides) -> TrainConfig:
-    """Command-line values that were given (not None) replace the config's."""
-    given = {k: v for k, v in overrides.items() if v is not None}
-    ppo = {k[4:]: given.pop(k) for k in list(given) if k.startswith("ppo_")}
-    cfg = replace(cfg, **given)
-    return replace(cfg, ppo=replace(cfg.ppo, **ppo)) if ppo else cfg
-
-
-def with_settings(cfg: TrainConfig, settings: list[str]) -> TrainConfig:
-    """`--set KEY=VALUE` overrides for any config field (`ppo.KEY` for PPO's); VALUE is YAML."""
-    data = config_to_dict(cfg)
-    for item in settings:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ObjnavError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ppo.entropy_coef=0.02")
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ObjnavError(f"--set {item!r}: {text!r} is not a YAML value") from None
-        *parents, name = key.split(".")
-        node = data
-        for part in parents:
-            if not isinstance(node.get(part), dict):
-                raise ObjnavError(f"--set {item!r}: {part!r} is not a config section (known: ppo)")
-            node = node[part]
-        if name not in node:
-            raise ObjnavError(f"--set {item!r}: unknown key {key!r}; known: {', '.join(sorted(node))}")
-        node[name] = _typed(item, key, node[name], value)
-    return config_from_dict(data)
-
-
-def _typed(item: str, key: str, old, value):
-    """`value` as the type of the field's current value `old`, or a clear error."""
-    if isinstance(old, float) and isinstance(value, str):  # YAML 1.1 reads 1e-4 as a string
-        try:
-            value = float(value)
-        except ValueError:
-            pass
-    if old is None or value is None:
-        return value
-    if isinstance(old, bool):
-        valid = isinstance(value, bool)
-    elif isinstance(old, (int, float)):
-        valid = isinstance(value, (int, float)) and not isinstance(value, bool) \
-            and (isinstance(old, float) or isinstance(value, int))
-    elif isinstance(old, (list, tuple)):
-        valid = isinstance(value, list)
-    else:
-        valid = isinstance(value, type(old))
-    if not valid:
-        raise ObjnavError(f"--set {item!r}: {key} takes a {type(old).__name__}, got {value!r}")
-    return float(value) if isinstance(old, float) else value
+    save_yaml(cfg, path)

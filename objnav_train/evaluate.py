@@ -48,7 +48,7 @@ def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed:
         with torch.no_grad():
             for k, index in enumerate(indices):
                 obs, info = env.reset(options={"episode_index": index, "noise_seed": seed + index})
-                ep = writer.begin(obs, info, policy="ppo-eval", seq=k) if writer else None
+                ep = writer.begin(info["episode_start"], obs, info["record"], policy="ppo-eval", seq=k) if writer else None
                 start_geo = info["geodesic_distance"]
                 hidden = agent.initial_hidden(1)
                 done = False
@@ -60,7 +60,7 @@ def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed:
                     obs, reward, term, trunc, info = env.step(action)
                     done = term or trunc
                     if ep is not None:
-                        ep.step(action, obs, reward, info, term, trunc,
+                        ep.step(action, obs, info["record"], info.get("episode_end"),
                                 {"log_prob": float(torch.log(probs[action])), "action_probs": probs.numpy(),
                                  "values": values[0, 0].numpy()})
                 if writer:

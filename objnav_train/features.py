@@ -39,7 +39,7 @@ def encoder_digest(agent) -> str:
 def read_features_meta(folder: Path) -> dict:
     path = folder / "features.json"
     if not path.exists():
-        raise ObjnavError(f"{folder}: no stored features; run objnav-data features {folder.parent.parent} "
+        raise ObjnavError(f"{folder}: no stored features; run objnav-train features {folder.parent.parent} "
                           f"--model {folder.name}")
     return json.loads(path.read_text())
 

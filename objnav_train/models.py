@@ -16,11 +16,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 from torch import nn
 
 from objnav_data.errors import ObjnavError
+from objnav_data.typed_config import check
 
 MODELS = ("rgb-resnet18", "rgbd-resnet18", "cnn")
 N_GOALS = 12
@@ -30,14 +32,23 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 
 @dataclass(frozen=True)
 class ModelConfig:
-    name: str = "cnn"
-    n_actions: int = 6
-    value_heads: int = 1  # 2: extrinsic and intrinsic (RND schemes)
-    hidden: int = 512
+    """The agent a run trains; its action count and value heads come from the env and the reward."""
+
+    name: str = "cnn"  # rgb-resnet18 | rgbd-resnet18 | cnn
+    hidden: int = 512  # GRU width
     goal_dim: int = 32
     encoder_weights: str = "imagenet"  # "imagenet" (local torch cache), a file path, or "random"
     initial_stop_prob: float = 0.0  # Stop's probability at initialisation (the last action); 0: uniform
     freeze_encoder: bool = False  # cnn: the encoder does not learn (the ResNet18 trunks never do)
+
+    NAME_FIELD: ClassVar[str] = "name"
+
+    def __post_init__(self) -> None:
+        check(self.name in MODELS, "name", f"unknown model {self.name!r}; known: {', '.join(MODELS)}")
+        check(1 <= self.hidden <= 8192, "hidden", f"must be from 1 to 8192, got {self.hidden!r}")
+        check(1 <= self.goal_dim <= 1024, "goal_dim", f"must be from 1 to 1024, got {self.goal_dim!r}")
+        check(0.0 <= self.initial_stop_prob < 1.0, "initial_stop_prob",
+              f"must be in [0, 1), got {self.initial_stop_prob!r}")
 
 
 def resnet18_trunk(weights: str) -> nn.Module:
@@ -87,11 +98,9 @@ class SmallCNN(nn.Module):
 class ObjectNavAgent(nn.Module):
     """Actor-critic with a recurrent core. `forward(obs, hidden, starts)` over (T, N) sequences."""
 
-    def __init__(self, cfg: ModelConfig) -> None:
+    def __init__(self, cfg: ModelConfig, n_actions: int = 6, value_heads: int = 1) -> None:
         super().__init__()
-        if cfg.name not in MODELS:
-            raise ObjnavError(f"unknown model {cfg.name!r}; known: {', '.join(MODELS)}")
-        self.cfg = cfg
+        self.cfg, self.n_actions, self.value_heads = cfg, n_actions, value_heads
         self.goal = nn.Embedding(N_GOALS, cfg.goal_dim)
         if cfg.name == "cnn":
             self.encoder = SmallCNN()
@@ -110,16 +119,14 @@ class ObjectNavAgent(nn.Module):
         else:
             self.merge = nn.Sequential(nn.Conv2d(32 + cfg.goal_dim, 32, 1), nn.ReLU())
         self.gru = nn.GRU(32 * 7 * 7, cfg.hidden)
-        self.policy = nn.Linear(cfg.hidden, cfg.n_actions)
-        self.value = nn.Linear(cfg.hidden, cfg.value_heads)
+        self.policy = nn.Linear(cfg.hidden, n_actions)
+        self.value = nn.Linear(cfg.hidden, value_heads)
         nn.init.orthogonal_(self.policy.weight, 0.01)
         nn.init.zeros_(self.policy.bias)
         if cfg.initial_stop_prob > 0:
-            if not cfg.initial_stop_prob < 1:
-                raise ObjnavError(f"initial_stop_prob must be in [0, 1), got {cfg.initial_stop_prob}")
             with torch.no_grad():  # softmax(bias)[Stop] = p with the other actions equally likely
                 p = cfg.initial_stop_prob
-                self.policy.bias[-1] = math.log(p * (cfg.n_actions - 1) / (1 - p))
+                self.policy.bias[-1] = math.log(p * (n_actions - 1) / (1 - p))
 
     def initial_hidden(self, n: int) -> torch.Tensor:
         return torch.zeros(1, n, self.cfg.hidden)
@@ -211,5 +218,21 @@ class ObjectNavAgent(nn.Module):
         return h, h_n[:, last]
 
 
-def make_agent(cfg: ModelConfig) -> ObjectNavAgent:
-    return ObjectNavAgent(cfg)
+def make_agent(cfg: ModelConfig, n_actions: int = 6, value_heads: int = 1) -> ObjectNavAgent:
+    """The agent for `cfg` with `n_actions` logits and `value_heads` (2: extrinsic and intrinsic)."""
+    return ObjectNavAgent(cfg, n_actions, value_heads)
+
+
+def agent_meta(agent: ObjectNavAgent) -> dict:
+    """What a checkpoint needs to rebuild the agent (`agent_from_meta`)."""
+    from objnav_data.typed_config import to_dict
+
+    return {"config": to_dict(agent.cfg), "n_actions": agent.n_actions, "value_heads": agent.value_heads}
+
+
+def agent_from_meta(meta: dict, encoder_weights: str = "random") -> ObjectNavAgent:
+    """The agent a checkpoint describes, its encoder weights left to the checkpoint's state dict."""
+    from objnav_data.typed_config import from_dict
+
+    cfg = from_dict(ModelConfig, {**meta["config"], "encoder_weights": encoder_weights})
+    return make_agent(cfg, meta["n_actions"], meta["value_heads"])

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from objnav_data.typed_config import check
+
 
 @dataclass(frozen=True)
 class PPOConfig:
@@ -33,6 +35,18 @@ class PPOConfig:
     beta_extrinsic: float = 1.0
     beta_intrinsic: float = 0.1
     critic_warmup: int = 0  # first updates that train only the value head(s), the actor frozen (PIRLNav)
+
+    def __post_init__(self) -> None:
+        for name in ("lr", "clip", "value_clip", "max_grad_norm"):
+            check(getattr(self, name) > 0, name, f"must be positive, got {getattr(self, name)!r}")
+        for name in ("lr_end", "value_coef", "entropy_coef", "beta_extrinsic", "beta_intrinsic"):
+            check(getattr(self, name) >= 0, name, f"must be 0 or more, got {getattr(self, name)!r}")
+        for name in ("gamma", "gamma_intrinsic", "gae_lambda"):
+            check(0 <= getattr(self, name) <= 1, name, f"must be in [0, 1], got {getattr(self, name)!r}")
+        for name in ("epochs", "num_minibatches"):
+            check(getattr(self, name) >= 1, name, f"must be at least 1, got {getattr(self, name)!r}")
+        for name in ("seq_len", "critic_warmup"):
+            check(getattr(self, name) >= 0, name, f"must be 0 or more, got {getattr(self, name)!r}")
 
 
 def linear_lr(update: int, n_updates: int, lr: float, lr_end: float) -> float:

@@ -22,6 +22,9 @@ import torch
 
 from objnav_data.errors import ObjnavError
 from objnav_data.recording import Recording, RecordingError, read_episode, read_header
+
+from .batch import Batch
+from .bc import inflection_weights
 from objnav_data.dataset.task import TARGET_INDEX
 
 FEATURES_DIR = "features"
@@ -84,7 +87,7 @@ def features_dir(recording: Path, model: str) -> Path:
 
 def load_sequence(path: Path, use_features: str | None = None, depth: bool = False) -> Sequence:
     """A complete episode file as a Sequence; with `use_features` (a model name), the stored encoder
-    features replace the frames (`objnav-data features`), so the frames are not decoded."""
+    features replace the frames (`objnav-train features`), so the frames are not decoded."""
     ep = read_episode(path, frames=use_features is None)
     if ep.truncated:
         raise RecordingError(f"{path}: a truncated episode; replay trains on complete ones (objnav-data repair)")
@@ -106,7 +109,7 @@ def load_sequence(path: Path, use_features: str | None = None, depth: bool = Fal
         for key, suffix in (("rgb_features", ""), ("depth_features", ".depth")) if depth else (("rgb_features", ""),):
             f = folder / f"{ep.record_id}{suffix}.npy"
             if not f.exists():
-                raise RecordingError(f"{f}: no stored features for this episode; run objnav-data features "
+                raise RecordingError(f"{f}: no stored features for this episode; run objnav-train features "
                                      f"{path.parent.parent} --model {use_features}")
             arr = np.load(f, mmap_mode="r")
             if arr.shape[0] < t:
@@ -116,31 +119,6 @@ def load_sequence(path: Path, use_features: str | None = None, depth: bool = Fal
     values = ep.values[:t, 0].astype(np.float32) if ep.values is not None and len(ep.values) >= t else None
     return Sequence(ep.record_id, obs, ep.steps["action"][:t].astype(np.int64), ep.steps["reward"][:t].astype(np.float32),
                     logp, values, bool(ep.summary and ep.summary["success"]))
-
-
-def inflection_points(actions: np.ndarray) -> np.ndarray:
-    """Steps whose action differs from the previous one, and the first step (none to repeat)."""
-    change = np.ones(len(actions), bool)
-    change[1:] = actions[1:] != actions[:-1]
-    return change
-
-
-def inflection_weights(actions: np.ndarray, coefficient: float) -> np.ndarray:
-    """`coefficient` at inflection points, 1 elsewhere (inflection weighting, Wijmans et al. 2019)."""
-    return np.where(inflection_points(actions), np.float32(coefficient), np.float32(1.0))
-
-
-def inflection_coefficient(files: tuple[Path, ...], log: Callable[[str], None] | None = None) -> tuple[float, int, int]:
-    """(N / n_I, N, n_I) over the dataset: N steps, n_I inflection points."""
-    n = n_i = 0
-    for k, path in enumerate(files):
-        ep = read_episode(path, frames=False)
-        a = ep.steps["action"][: ep.n_actions_taken]
-        n += len(a)
-        n_i += int(np.count_nonzero(inflection_points(a)))
-        if log and (k + 1) % 500 == 0:
-            log(f"  counting inflections: {k + 1}/{len(files)} episodes")
-    return (n / max(n_i, 1)), n, n_i
 
 
 class ReplayStream:
@@ -213,26 +191,9 @@ class ReplayStream:
             self._thread.join(timeout=0.05)
 
 
-@dataclass
-class PackedBatch:
-    """Sequences laid out as (L, C) columns; `hidden` (1, C, H) is the zero state columns start from."""
-
-    obs: dict[str, torch.Tensor]
-    starts: torch.Tensor
-    mask: torch.Tensor
-    actions: torch.Tensor
-    rewards: torch.Tensor
-    dones: torch.Tensor
-    logp: torch.Tensor | None
-    values: torch.Tensor | None  # (L, C, 1)
-    weights: torch.Tensor  # per-step loss weights (inflection weighting; 1 otherwise)
-    hidden: torch.Tensor
-    n_steps: int
-    success: float  # of the behaviour policy's episodes in the batch
-
-
-def pack(seqs: list[Sequence], hidden: int, min_len: int = 64, inflection: float | None = None) -> PackedBatch:
-    """First-fit-decreasing packing of whole episodes into columns of length max(min_len, longest)."""
+def pack(seqs: list[Sequence], hidden: int, min_len: int = 64, inflection: float | None = None) -> Batch:
+    """First-fit-decreasing packing of whole episodes into columns of length max(min_len, longest):
+    one sequence per column, starting from the zero GRU state (the GRU is reset between episodes)."""
     length = max(min_len, max(len(s) for s in seqs))
     columns: list[list[int]] = []
     free: list[int] = []
@@ -279,23 +240,10 @@ def pack(seqs: list[Sequence], hidden: int, min_len: int = 64, inflection: float
             t += n
         if t < length:
             starts[t, c] = 1.0  # padding: a fresh (masked) run
-    n_steps = int(mask.sum())
-    return PackedBatch(
+    return Batch(
         obs={k: torch.from_numpy(v) for k, v in obs.items()}, starts=torch.from_numpy(starts),
-        mask=torch.from_numpy(mask), actions=torch.from_numpy(actions), rewards=torch.from_numpy(rewards),
-        dones=torch.from_numpy(dones), logp=torch.from_numpy(logp) if logp is not None else None,
+        actions=torch.from_numpy(actions), rewards=torch.from_numpy(rewards), dones=torch.from_numpy(dones),
+        seq_len=length, hidden=torch.zeros(1, n_cols, hidden), mask=torch.from_numpy(mask),
+        logp=torch.from_numpy(logp) if logp is not None else None,
         values=torch.from_numpy(values)[..., None] if values is not None else None,
-        weights=torch.from_numpy(weights), hidden=torch.zeros(1, n_cols, hidden), n_steps=n_steps,
-        success=float(np.mean([s.success for s in seqs])))
-
-
-def bc_loss(logits: torch.Tensor, actions: torch.Tensor, weights: torch.Tensor, mask: torch.Tensor) -> dict:
-    """Weighted cross-entropy of the recorded actions over unmasked steps; accuracy for the log."""
-    ce = torch.nn.functional.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
-    w = (weights * mask).flatten()
-    loss = (ce * w).sum() / w.sum().clamp_min(1e-8)
-    with torch.no_grad():
-        m = mask.flatten()
-        acc = ((logits.flatten(0, 1).argmax(-1) == actions.flatten()).float() * m).sum() / m.sum().clamp_min(1.0)
-        ent = (torch.distributions.Categorical(logits=logits.flatten(0, 1)).entropy() * m).sum() / m.sum().clamp_min(1.0)
-    return {"total": loss, "bc": loss, "accuracy": acc, "entropy": ent}
+        weights=torch.from_numpy(weights))

@@ -19,6 +19,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from objnav_data.env.rewards import RewardConfig, intrinsic_reward
+
 RND_OUT = 512
 
 
@@ -111,3 +113,34 @@ class NGUAlpha:
 
     def load_state_dict(self, d: dict) -> None:
         self.stats.load_state_dict(d)
+
+
+class IntrinsicRewards:
+    """The RND schemes' intrinsic reward of each env's step: the prediction error of its new
+    observation's features, through the env's hook `rewards.intrinsic_reward` (the till-seen gate,
+    d**t, the count bonus), then NGU's alpha or the return normaliser; statistics checkpointed."""
+
+    def __init__(self, reward: RewardConfig, rnd: RND, n_envs: int, gamma: float) -> None:
+        self.reward, self.rnd = reward, rnd
+        self.ngu = NGUAlpha() if reward.scheme == "ngu-till-seen" else None
+        self.normalizer = IntrinsicNormalizer(n_envs, gamma) if self.ngu is None else None
+
+    def __call__(self, features: torch.Tensor, inputs: list[dict], dones: np.ndarray) -> dict[str, np.ndarray]:
+        """`features` of the new observations (N, ...), each env's `intrinsic_inputs`; per-env arrays."""
+        with torch.no_grad():
+            err = self.rnd.error(features).numpy().astype(np.float64)
+        alpha = self.ngu(err) if self.ngu is not None else np.ones_like(err)
+        r = np.array([intrinsic_reward(self.reward, inputs[i], err[i], alpha[i]) for i in range(len(err))])
+        if self.normalizer is not None:
+            r = self.normalizer(r, dones)
+        return {"rnd_error": err, "ngu_alpha": alpha, "intrinsic_reward": r}
+
+    def state_dict(self) -> dict:
+        return {"intrinsic_normalizer": self.normalizer.state_dict() if self.normalizer is not None else None,
+                "ngu_alpha": self.ngu.state_dict() if self.ngu is not None else None}
+
+    def load_state_dict(self, d: dict) -> None:
+        if self.normalizer is not None:
+            self.normalizer.load_state_dict(d["intrinsic_normalizer"])
+        if self.ngu is not None:
+            self.ngu.load_state_dict(d["ngu_alpha"])

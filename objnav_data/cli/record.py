@@ -10,7 +10,7 @@ import sys
 
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.rollouts import RecordConfig, record, resimulate
-from objnav_data.typed_config import Flag, OneLineParser, add_flags, load_yaml, with_flags, with_settings
+from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, load_yaml, with_settings
 
 FLAGS = [
     Flag("--out", ("out",), "recording directory (created)"),
@@ -47,7 +47,7 @@ def build_parser() -> OneLineParser:
 
 def config_from_args(args) -> RecordConfig:
     cfg = load_yaml(RecordConfig, args.config) if args.config else RecordConfig()
-    return with_settings(with_flags(cfg, args, FLAGS), args.set)
+    return with_settings(cfg, args.set, flag_values(RecordConfig, args, FLAGS))
 
 
 def main(argv: list[str] | None = None) -> int:

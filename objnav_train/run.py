@@ -1,0 +1,160 @@
+"""One run loop for every source: a sampler makes a `Batch` (live rollouts or recorded episodes),
+the `Learner` updates on it, then metrics, validation and checkpoints.
+
+Resume is exact: a checkpoint holds everything the loop depends on (`checkpoint.py`), so a run
+killed after a checkpoint and resumed ends with the same parameters bit for bit as one left alone.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from objnav_data.errors import ObjnavError
+from objnav_data.typed_config import to_dict
+
+from . import checkpoint
+from .config import TrainConfig, save_config
+from .evaluate import evaluate_agent
+from .learner import Learner
+from .live_sampler import LiveSampler, make_envs
+from .metrics import RunLog, episode_means
+from .models import agent_meta, make_agent
+from .replay import replay_files
+from .replay_sampler import ReplaySampler, check_replay, replay_config
+from .rnd import RND, IntrinsicRewards
+from .training_recorder import TrainingRecorder
+
+
+def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
+    """Train as `cfg` says (resume from `cfg.out`'s latest checkpoint); the counters and metric rows."""
+    data = None
+    if cfg.source == "replay":  # the env fields (frame size, scenes...) come from the recordings
+        data = replay_files(cfg.replay.recordings)
+        cfg = replay_config(cfg, data)
+    run = Path(cfg.out)
+    torch.set_num_threads(cfg.threads)
+    torch.use_deterministic_algorithms(True)
+    torch.manual_seed(cfg.seed)
+    np_rng = np.random.default_rng(cfg.seed)
+    intrinsic_scheme = cfg.env.reward.intrinsic
+    agent = make_agent(cfg.model, cfg.env.n_actions, 2 if intrinsic_scheme else 1)
+    rnd = RND(32 if cfg.model.name == "cnn" else 512) if intrinsic_scheme else None
+    learner = Learner(agent, cfg.ppo, rnd, np_rng)
+    intrinsic = IntrinsicRewards(cfg.env.reward, rnd, cfg.workers, cfg.ppo.gamma_intrinsic) if rnd else None
+    log("config:\n" + yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    run.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, run / "config.yaml")
+    runlog = RunLog(run, cfg.n_updates, log)
+    counters = {"update": 0, "env_steps": 0, "best_val": -1.0}
+
+    def state(sampler_state: dict | None) -> dict:
+        return {"config": to_dict(cfg), "model": agent_meta(agent), "agent": agent.state_dict(),
+                "optimizer": learner.optimizer.state_dict(), **counters,
+                "torch_rng": torch.get_rng_state(), "np_rng": np_rng.bit_generator.state, "n_rows": len(runlog.rows),
+                "rnd": rnd.state_dict() if rnd is not None else None,
+                **(intrinsic.state_dict() if intrinsic is not None else {"intrinsic_normalizer": None,
+                                                                         "ngu_alpha": None}),
+                **(sampler_state or {})}
+
+    def restore() -> dict:
+        latest = run / "checkpoints" / "latest.pt"
+        if not latest.exists():
+            raise ObjnavError(f"--resume {run}: no checkpoints/latest.pt to resume from")
+        st = checkpoint.load(latest, "--resume")
+        agent.load_state_dict(st["agent"])
+        learner.optimizer.load_state_dict(st["optimizer"])
+        counters.update(update=st["update"], env_steps=st["env_steps"], best_val=st["best_val"])
+        torch.set_rng_state(st["torch_rng"])
+        np_rng.bit_generator.state = st["np_rng"]
+        if rnd is not None:
+            rnd.load_state_dict(st["rnd"])
+        if intrinsic is not None:
+            intrinsic.load_state_dict(st)
+        runlog.restore(st["n_rows"], st["update"])
+        log(f"resumed {run} at update {st['update']} ({st['env_steps']} "
+            f"{'recorded' if cfg.source == 'replay' else 'env'} steps)")
+        return st
+
+    def init_weights() -> None:
+        if cfg.init:
+            checkpoint.init_from(agent, cfg.init)
+        if cfg.init_encoder:
+            checkpoint.init_from(agent, cfg.init_encoder, encoder_only=True)
+
+    def validate() -> None:
+        r = evaluate_agent(agent, cfg.val_env(), episodes=cfg.val_episodes, seed=cfg.seed + 12345)
+        runlog.add_validation({"update": counters["update"], "env_steps": counters["env_steps"],
+                               "success": r["success"], "spl": r["spl"], "episodes": r["episodes"]})
+        log(f"validation at update {counters['update']}: success {r['success']:.3f}, SPL {r['spl']:.3f} "
+            f"over {r['episodes']} {cfg.val_split} episodes")
+        if r["success"] > counters["best_val"]:
+            counters["best_val"] = r["success"]
+            checkpoint.save(run / "checkpoints" / "best.pt", state(None))
+
+    if data is not None:
+        log(f"replay: {len(data.files)} complete episodes, {data.steps} steps, policies {', '.join(data.policies)}"
+            + (f" ({data.skipped} truncated episodes left out)" if data.skipped else ""))
+        st = restore() if resume else None
+        if not resume:
+            init_weights()
+        check_replay(cfg, agent)
+        sampler = ReplaySampler(cfg, data, cfg.model.hidden, tuple(st["replay_position"]) if st else (0, 0), log)
+    else:
+        if not resume:
+            init_weights()
+        recorder = None
+        if cfg.record and not resume:
+            recorder = TrainingRecorder(cfg.record, {"train_config": to_dict(cfg)})
+        sampler = LiveSampler(make_envs(cfg.env, cfg.workers), agent, cfg.rollout, cfg.ppo.seq_len, intrinsic,
+                              recorder)
+        seeds = [cfg.seed + k for k in range(cfg.workers)]
+        try:
+            if resume:
+                sampler.load_state_dict(restore(), seeds)
+            else:
+                sampler.start(seeds)
+        except BaseException:
+            sampler.close()
+            raise
+    try:
+        runlog.start(counters["env_steps"])
+        while counters["update"] < cfg.n_updates:
+            lr = learner.set_lr(counters["update"], cfg.n_updates)
+            wait0 = sampler.stream.wait_s if data is not None else 0.0
+            t0 = time.perf_counter()
+            batch, collected = sampler.collect()
+            t1 = time.perf_counter()
+            if data is not None and cfg.replay.objective == "bc":
+                losses, passes = learner.bc_update(batch), 1
+            else:
+                losses, passes = learner.ppo_update(batch, counters["update"]), cfg.ppo.epochs
+            learn_s = time.perf_counter() - t1
+            counters["update"] += 1
+            counters["env_steps"] += batch.n_steps
+            row = {"update": counters["update"], "env_steps": counters["env_steps"], "lr": lr}
+            if data is not None:
+                total_s = time.perf_counter() - t0
+                row.update(collected, learner_samples_per_s=batch.n_steps * passes / learn_s,
+                           replay_samples_per_s=batch.n_steps / total_s,
+                           replay_wait_fraction=(sampler.stream.wait_s - wait0) / total_s)
+            else:
+                runlog.episodes += collected
+                row.update(episode_means(collected), env_steps_per_s=batch.n_steps / (t1 - t0),
+                           learner_samples_per_s=batch.n_steps * passes / learn_s,
+                           intrinsic_reward=float(sampler.rewards_i.mean()))
+            row.update(losses)
+            runlog.add(row)
+            runlog.progress(row, replay=data is not None)
+            last = counters["update"] == cfg.n_updates
+            if (cfg.val_every and counters["update"] % cfg.val_every == 0) or last:
+                validate()
+            if counters["update"] % cfg.checkpoint_every == 0 or last:
+                checkpoint.save(run / "checkpoints" / "latest.pt", state(sampler.state_dict()))
+    finally:
+        sampler.close()
+    return {"updates": counters["update"], "env_steps": counters["env_steps"], "rows": runlog.rows, "config": cfg}

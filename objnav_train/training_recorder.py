@@ -1,0 +1,44 @@
+"""`TrainingRecorder`: every rollout step of every vector-env worker into a recording, with the
+policy's outputs (log-prob, action probabilities, values, intrinsic terms)."""
+
+from __future__ import annotations
+
+import sys
+
+from objnav_data.recording.writer import EpisodeWriter, RecordingWriter
+
+from .vector_info import env_info
+
+
+class TrainingRecorder:
+    def __init__(self, directory: str, meta: dict) -> None:
+        self.writer = RecordingWriter(directory, meta={"command": sys.argv, **meta})
+        self.episodes: list[EpisodeWriter] = []
+        self.seq = 0
+
+    def _begin(self, obs: dict, i: int, info: dict) -> EpisodeWriter:
+        ep = self.writer.begin(info["episode_start"], {k: v[i] for k, v in obs.items()}, info["record"],
+                               policy="ppo", seq=self.seq)
+        self.seq += 1
+        return ep
+
+    def start(self, obs: dict, infos: dict) -> None:
+        self.episodes = [self._begin(obs, i, env_info(infos, i)) for i in range(len(obs["goal"]))]
+
+    def step(self, actions, obs, term, trunc, infos, probs, values, logp, extra=None) -> None:
+        for i, ep in enumerate(self.episodes):
+            out = {"log_prob": float(logp[i]), "action_probs": probs[i], "values": values[i]}
+            if extra is not None:
+                out.update({k: float(v[i]) for k, v in extra.items()})
+            if term[i] or trunc[i]:  # the final observation; the next episode starts in the same step
+                final = env_info(infos["final_info"], i)
+                ep.step(int(actions[i]), infos["final_obs"][i], final["record"], final["episode_end"], out)
+                self.writer.finished(ep)
+                self.episodes[i] = self._begin(obs, i, env_info(infos, i))
+            else:
+                ep.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, env_info(infos, i)["record"], None, out)
+
+    def close(self) -> None:
+        for ep in self.episodes:
+            ep.abort()  # episodes in flight stay as readable .part files
+        self.writer.close()
