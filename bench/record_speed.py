@@ -21,7 +21,7 @@ import numpy as np
 from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy, RandomPolicy
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter
-from objnav_data.recording import Recording
+from objnav_data.recording.reader import Recording
 
 
 def rollouts(env, n: int, writer: RecordingWriter | None, policy_factory=ExpertPolicy) -> tuple[float, int, list]:
@@ -31,14 +31,14 @@ def rollouts(env, n: int, writer: RecordingWriter | None, policy_factory=ExpertP
         policy = policy_factory()
         obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
         e0 = time.perf_counter()
-        ep = writer.begin(obs, info, policy="expert", seq=k) if writer else None
+        ep = writer.begin(info["episode_start"], obs, info["record"], policy="expert", seq=k) if writer else None
         done = False
         while not done:
             a = policy(env)
             obs, r, term, trunc, info = env.step(a)
             steps += 1
             if ep is not None:
-                ep.step(a, obs, r, info, term, trunc)
+                ep.step(a, obs, info["record"], info.get("episode_end"))
             done = term or trunc
         if writer:
             writer.finished(ep)

@@ -25,12 +25,12 @@ def main() -> None:
         writer = RecordingWriter(tmp / "rec", RecorderOptions("raw"))
         rng = np.random.default_rng(0)
         obs, info = env.reset(seed=0)
-        ep = writer.begin(obs, info, "random-no-stop")
+        ep = writer.begin(info["episode_start"], obs, info["record"], "random-no-stop")
         done = False
         while not done:
             a = int(rng.integers(5))
             obs, r, term, trunc, info = env.step(a)
-            done = ep.step(a, obs, r, info, term, trunc)
+            done = ep.step(a, obs, info["record"], info.get("episode_end"))
         writer.finished(ep)
         writer.close()
         files = sorted((tmp / "rec" / "episodes").glob("*.mcap"))

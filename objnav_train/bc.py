@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from objnav_data.recording import read_episode
+from objnav_data.recording.reader import read_episode
 
 
 def inflection_points(actions: np.ndarray) -> np.ndarray:

@@ -52,6 +52,8 @@ def train_parser() -> OneLineParser:
                       "(subcommands: eval RUN|CKPT, plot RUN, features DIR).")
     p.add_argument("--config", type=Path, help="YAML TrainConfig (configs/*.yaml); flags and --set override it")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    p.add_argument("--until-update", type=int, metavar="N",
+                   help="stop after update N, checkpointed (continue later with --resume RUN_DIR)")
     add_flags(p, TrainConfig, FLAGS)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config field, e.g. --set env.n_actions=4 --set reward.r_expl=7 "
@@ -79,8 +81,11 @@ def config_from_args(args) -> tuple[TrainConfig, bool]:
 def run_train(argv: list[str]) -> int:
     from .run import train
 
-    cfg, resume = config_from_args(train_parser().parse_args(argv))
-    result = train(cfg, resume=resume)
+    args = train_parser().parse_args(argv)
+    if args.until_update is not None and args.until_update < 1:
+        raise ObjnavError(f"--until-update {args.until_update}: must be at least 1")
+    cfg, resume = config_from_args(args)
+    result = train(cfg, resume=resume, until_update=args.until_update)
     unit = "recorded steps" if cfg.source == "replay" else "env steps"
     print(f"done: {result['updates']} updates, {result['env_steps']} {unit} -> {cfg.out} "
           f"(metrics.parquet, checkpoints/, objnav-train plot {cfg.out})")
@@ -182,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("objnav-train: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
         return 130
+    except SystemExit as exc:  # argparse: --help (0) or a usage error, already printed as one line (2)
+        return exc.code if isinstance(exc.code, int) else 2
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from objnav_data.errors import ObjnavError
-from objnav_data.recording import Recording, read_episode
+from objnav_data.recording.reader import Recording, read_episode
 
 from objnav_train.models import ModelConfig, make_agent
 

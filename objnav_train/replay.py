@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from objnav_data.errors import ObjnavError
-from objnav_data.recording import Recording, RecordingError, read_episode, read_header
+from objnav_data.recording.reader import Recording, RecordingError, read_episode, read_header
 
 from .batch import Batch
 from .bc import inflection_weights

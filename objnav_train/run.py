@@ -30,8 +30,17 @@ from .rnd import RND, IntrinsicRewards
 from .training_recorder import TrainingRecorder
 
 
-def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
-    """Train as `cfg` says (resume from `cfg.out`'s latest checkpoint); the counters and metric rows."""
+def seeded_agent(cfg: TrainConfig):
+    """The run's agent at its initial weights (torch seeded with the run's seed, as `train` does)."""
+    torch.manual_seed(cfg.seed)
+    return make_agent(cfg.model, cfg.env.n_actions, 2 if cfg.env.reward.intrinsic else 1)
+
+
+def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int | None = None) -> dict:
+    """Train as `cfg` says (resume from `cfg.out`'s latest checkpoint); the counters and metric rows.
+
+    `until_update` ends this call after that update, checkpointed, as a kill would, so a long run
+    can be done in pieces (`--resume` continues it exactly)."""
     data = None
     if cfg.source == "replay":  # the env fields (frame size, scenes...) come from the recordings
         data = replay_files(cfg.replay.recordings)
@@ -39,11 +48,9 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
     run = Path(cfg.out)
     torch.set_num_threads(cfg.threads)
     torch.use_deterministic_algorithms(True)
-    torch.manual_seed(cfg.seed)
+    agent = seeded_agent(cfg)
     np_rng = np.random.default_rng(cfg.seed)
-    intrinsic_scheme = cfg.env.reward.intrinsic
-    agent = make_agent(cfg.model, cfg.env.n_actions, 2 if intrinsic_scheme else 1)
-    rnd = RND(32 if cfg.model.name == "cnn" else 512) if intrinsic_scheme else None
+    rnd = RND(32 if cfg.model.name == "cnn" else 512) if cfg.env.reward.intrinsic else None
     learner = Learner(agent, cfg.ppo, rnd, np_rng)
     intrinsic = IntrinsicRewards(cfg.env.reward, rnd, cfg.workers, cfg.ppo.gamma_intrinsic) if rnd else None
     log("config:\n" + yaml.safe_dump(to_dict(cfg), sort_keys=False))
@@ -123,7 +130,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
             raise
     try:
         runlog.start(counters["env_steps"])
-        while counters["update"] < cfg.n_updates:
+        while counters["update"] < min(cfg.n_updates, until_update or cfg.n_updates):
             lr = learner.set_lr(counters["update"], cfg.n_updates)
             wait0 = sampler.stream.wait_s if data is not None else 0.0
             t0 = time.perf_counter()
@@ -153,7 +160,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> dict:
             last = counters["update"] == cfg.n_updates
             if (cfg.val_every and counters["update"] % cfg.val_every == 0) or last:
                 validate()
-            if counters["update"] % cfg.checkpoint_every == 0 or last:
+            if counters["update"] % cfg.checkpoint_every == 0 or last or counters["update"] == until_update:
                 checkpoint.save(run / "checkpoints" / "latest.pt", state(sampler.state_dict()))
     finally:
         sampler.close()

@@ -31,7 +31,7 @@ def _update(h, value) -> None:
 
 
 def recording_digest(directory: Path) -> str:
-    from objnav_data.recording import Recording
+    from objnav_data.recording.reader import Recording
 
     h = hashlib.sha256()
     rec = Recording(directory)

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import objnav_data.env  # noqa: F401  (registers ObjNav/*)
 from objnav_data.cli.main import main
-from objnav_data.env import EnvConfig, EnvFactory, make_controller, make_env, spl
+from objnav_data.env import EnvConfig, EnvFactory, make_env, register_envs, spl
+from objnav_data.env.backends import make_controller
 from objnav_data.errors import ObjnavError
 from objnav_data.env.policies import ExpertPolicy, RandomPolicy, run_episode
 from objnav_data.env.backends import ThorUnavailable
@@ -22,9 +22,20 @@ def test_check_env_passes():
 
 
 def test_registered_ids_and_gym_make():
+    import subprocess
+    import sys
+
+    # importing registers nothing: registration is the explicit call
+    code = "import gymnasium as gym, objnav_data.env; print('ObjNav/Embedded-v0' in gym.registry)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
+    assert register_envs() == ("ObjNav/Embedded-v0", "ObjNav/RoboTHOR-v0") == register_envs()  # idempotent
     env = gym.make("ObjNav/Embedded-v0", **SMALL)
+    assert "PassiveEnvChecker" in str(env)  # gymnasium's env checker stays on
     obs, info = env.reset(seed=0)
     assert obs["rgb"].shape == (48, 48, 3) and info["scene"].startswith("Procedural_Val")
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
     assert "ObjNav/RoboTHOR-v0" in gym.registry
 
 
@@ -109,9 +120,9 @@ def test_thor_backend_fails_at_once_naming_embedded():
 
 
 def test_bad_env_options_are_clear():
-    with pytest.raises(ObjnavError, match="n_actions must be 6 or 4"):
+    with pytest.raises(ObjnavError, match="n_actions: must be 6 or 4, got 5"):
         EnvConfig(n_actions=5)
-    with pytest.raises(ObjnavError, match="unknown env option"):
+    with pytest.raises(ObjnavError, match="widht: unknown key; known: sim, dataset_dir"):
         make_env(widht=32)
     with pytest.raises(ObjnavError, match="unknown target type"):
         make_env(**SMALL, targets=("Banana",))

@@ -77,7 +77,7 @@ def test_step_contract_counts_and_truncation(env):
 
 def test_stop_ends_episode_success_iff_visible(env):
     env.reset(seed=3)
-    visible = env._target_visible()
+    visible = env.target_visible()
     _, reward, terminated, truncated, info = env.step(ACTIONS_6.index("Stop"))
     assert terminated and not truncated and info["success"] == visible
     with pytest.raises(Exception, match="after the episode ended"):
@@ -86,10 +86,10 @@ def test_stop_ends_episode_success_iff_visible(env):
 
 def test_path_length_accumulates_moves(env):
     env.reset(seed=4)
-    start = env._event.metadata["agent"]["position"]
+    start = env.last_event.metadata["agent"]["position"]
     moved = 0.0
     for _ in range(6):
         _, _, _, _, info = env.step(0)
         moved = info["path_length"]
-    end = env._event.metadata["agent"]["position"]
+    end = env.last_event.metadata["agent"]["position"]
     assert moved >= math.hypot(end["x"] - start["x"], end["z"] - start["z"]) - 1e-9

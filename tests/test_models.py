@@ -20,7 +20,7 @@ def obs(t, n, size, depth=False):
                                              ("rgbd-resnet18", 224, True)])
 def test_output_shapes(name, size, depth):
     torch.manual_seed(0)
-    agent = make_agent(ModelConfig(name=name, value_heads=2, encoder_weights="random"))
+    agent = make_agent(ModelConfig(name=name, encoder_weights="random"), value_heads=2)
     logits, values, h = agent(obs(2, 1, size, depth), agent.initial_hidden(1), torch.zeros(2, 1))
     assert logits.shape == (2, 1, 6) and values.shape == (2, 1, 2) and h.shape == (1, 1, 512)
     if name != "cnn":
@@ -104,7 +104,7 @@ def test_weights_from_a_file(tmp_path):
 def test_initial_stop_probability(n_actions):
     """The initial policy stops with the asked probability and spreads the rest evenly."""
     torch.manual_seed(0)
-    agent = make_agent(ModelConfig(name="cnn", n_actions=n_actions, initial_stop_prob=0.05))
+    agent = make_agent(ModelConfig(name="cnn", initial_stop_prob=0.05), n_actions)
     with torch.no_grad():
         logits, _, _ = agent(obs(3, 2, 32), agent.initial_hidden(2), torch.zeros(3, 2))
     probs = torch.softmax(logits, -1)

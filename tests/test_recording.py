@@ -15,7 +15,7 @@ from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy
 from objnav_data.cli.record import main as record_main
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter
-from objnav_data.recording import Recording, RecordingError, read_episode
+from objnav_data.recording.reader import Recording, RecordingError, read_episode
 
 SIZE = 48
 
@@ -30,13 +30,13 @@ def record_with_api(out: Path, n: int, codec: str, seed: int = 0):
     for k in range(n):
         obs, info = env.reset()
         policy.reset()
-        ep = writer.begin(obs, info, policy="expert")
+        ep = writer.begin(info["episode_start"], obs, info["record"], policy="expert")
         frames, poses, actions, rewards = [obs["rgb"]], [info["position"] + (info["rotation"], info["horizon"])], [], []
         done = False
         while not done:
             a = policy(env)
             obs, r, term, trunc, info = env.step(a)
-            done = ep.step(a, obs, r, info, term, trunc, policy_out={"log_prob": -0.5, "values": [1.0, 2.0],
+            done = ep.step(a, obs, info["record"], info.get("episode_end"), policy_out={"log_prob": -0.5, "values": [1.0, 2.0],
                                                                    "action_probs": np.full(6, 1 / 6)})
             frames.append(obs["rgb"])
             poses.append(info["position"] + (info["rotation"], info["horizon"]))
@@ -246,10 +246,10 @@ def test_repair_rewrites_a_cut_file_as_valid_mcap(tmp_path):
     env = make_env(split="val", procedural_scenes=1, episodes_per_scene=12, width=32, height=32)
     writer = RecordingWriter(tmp_path / "cut", RecorderOptions(flush_every=2))
     obs, info = env.reset(seed=0)
-    ep = writer.begin(obs, info, "random")
+    ep = writer.begin(info["episode_start"], obs, info["record"], "random")
     for a in (1, 0, 2, 0, 0, 1, 0):  # never Stop
         obs, r, term, trunc, info = env.step(a)
-        ep.step(a, obs, r, info, term, trunc)
+        ep.step(a, obs, info["record"], info.get("episode_end"))
     ep.abort()  # flushed and left as a .part, as a kill after the last flush leaves it
     part = next((tmp_path / "cut" / "episodes").glob(".*.part"))
     cut = read_episode(part)

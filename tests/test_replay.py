@@ -9,19 +9,27 @@ import pytest
 import torch
 from torch.distributions import Categorical
 
+from objnav_data.env import EnvConfig
 from objnav_data.recording.rollouts import RecordConfig, record
 from objnav_train.cli import main as train_main
-from objnav_train.config import TrainConfig
-from objnav_train.replay import (ReplayStream, Sequence, inflection_coefficient, inflection_weights, load_sequence,
-                                 pack, replay_files)
-from objnav_train.trainer import Trainer
+from objnav_train.config import ReplayConfig, TrainConfig
+from objnav_train.bc import inflection_coefficient, inflection_weights
+from objnav_train.replay import ReplayStream, Sequence, load_sequence, pack, replay_files
+from objnav_train.run import train
+
+QUIET = dict(log=lambda *_: None)
 
 
 @pytest.fixture(scope="module")
 def expert_rec(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("replay") / "expert"
-    record(RecordConfig(out=str(out), split="train", episodes=10, size=32, num_scenes=1, max_steps=60, seed=3))
+    record(_record_cfg(out, episodes=10, max_steps=60, seed=3))
     return out
+
+
+def _record_cfg(out: Path, episodes: int, max_steps: int, seed: int) -> RecordConfig:
+    env = EnvConfig(split="train", width=32, height=32, procedural_scenes=1, max_steps=max_steps)
+    return RecordConfig(out=str(out), episodes=episodes, seed=seed, env=env)
 
 
 def _seq(n: int, first_action: int = 0, rid: str = "x") -> Sequence:
@@ -77,17 +85,16 @@ def test_stream_shuffles_every_pass_and_resumes_at_its_position(expert_rec):
     s2.close()
 
 
-def _bc_cfg(rec: Path, out: Path, **kw) -> TrainConfig:
-    base = dict(out=str(out), source="replay", replay=(str(rec),), objective="bc", model="cnn", steps=1200,
-                replay_batch=200, val_episodes=1, checkpoint_every=2, seed=5)
-    base.update(kw)
-    return TrainConfig(**base)
+def _bc_cfg(rec: Path, out: Path, steps: int = 1200, batch: int = 200, inflection_weighting: bool = False,
+            ) -> TrainConfig:
+    replay = ReplayConfig(recordings=(str(rec),), objective="bc", batch=batch, inflection_weighting=inflection_weighting)
+    return TrainConfig(out=str(out), source="replay", replay=replay, steps=steps, val_episodes=1, checkpoint_every=2,
+                       seed=5)
 
 
 def test_bc_loss_decreases_on_expert_recordings(expert_rec, tmp_path):
-    t = Trainer(_bc_cfg(expert_rec, tmp_path / "bc", inflection_weighting=True), log=lambda *_: None)
-    assert t.cfg.width == 32 and t.cfg.procedural_scenes == 1 and t.cfg.max_steps == 60  # from the recording
-    t.train()
+    cfg = train(_bc_cfg(expert_rec, tmp_path / "bc", inflection_weighting=True), **QUIET)["config"]
+    assert cfg.env.width == 32 and cfg.env.procedural_scenes == 1 and cfg.env.max_steps == 60  # from the recording
     rows = pq.read_table(tmp_path / "bc" / "metrics.parquet").to_pylist()
     assert len(rows) == 6 and rows[-1]["env_steps"] >= 1200
     first, last = np.mean([r["loss_bc"] for r in rows[:2]]), np.mean([r["loss_bc"] for r in rows[-2:]])
@@ -101,29 +108,11 @@ def test_bc_loss_decreases_on_expert_recordings(expert_rec, tmp_path):
 
 
 def test_replay_resume_is_exact(expert_rec, tmp_path):
-    straight = _bc_cfg(expert_rec, tmp_path / "a", steps=400, replay_batch=100)
-    Trainer(straight, log=lambda *_: None).train()
-    half = _bc_cfg(expert_rec, tmp_path / "b", steps=400, replay_batch=100)
-    t = Trainer(half, log=lambda *_: None)
-    # stop after 2 of 4 updates (a checkpoint is written every 2), then resume from it
-    import objnav_train.replay_train as rt
-
-    real = rt._bc_step
-    calls = {"n": 0}
-
-    def stop_after_two(trainer, batch):
-        if calls["n"] == 2:
-            raise KeyboardInterrupt
-        calls["n"] += 1
-        return real(trainer, batch)
-
-    rt._bc_step = stop_after_two
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            t.train()
-    finally:
-        rt._bc_step = real
-    Trainer(half, log=lambda *_: None).train(resume=True)
+    train(_bc_cfg(expert_rec, tmp_path / "a", steps=400, batch=100), **QUIET)
+    half = _bc_cfg(expert_rec, tmp_path / "b", steps=400, batch=100)
+    assert train(half, until_update=2, **QUIET)["updates"] == 2  # stops after 2 of 4 updates, checkpointed
+    assert torch.load(tmp_path / "b" / "checkpoints" / "latest.pt", weights_only=False)["update"] == 2
+    train(half, resume=True, **QUIET)
     a = torch.load(tmp_path / "a" / "checkpoints" / "latest.pt", weights_only=False)
     b = torch.load(tmp_path / "b" / "checkpoints" / "latest.pt", weights_only=False)
     assert a["update"] == b["update"] == 4 and a["replay_position"] == b["replay_position"]
@@ -134,39 +123,37 @@ def test_replay_resume_is_exact(expert_rec, tmp_path):
 @pytest.fixture(scope="module")
 def policy_rec(tmp_path_factory, expert_rec):
     """A checkpoint and a recording of its own episodes with log-probs and values."""
+    from objnav_train.cli import load_agent
     from objnav_train.evaluate import evaluate_agent
-    from objnav_train.trainer import env_config_for
 
     root = tmp_path_factory.mktemp("policy")
-    t = Trainer(_bc_cfg(expert_rec, root / "run", steps=200), log=lambda *_: None)
-    t.train()
-    evaluate_agent(t.agent, env_config_for(t.cfg, split="train", order="sequential"), episodes=4, seed=1,
-                   record=str(root / "rec"))
+    train(_bc_cfg(expert_rec, root / "run", steps=200), **QUIET)
+    agent, cfg, _ = load_agent(root / "run")
+    evaluate_agent(agent, cfg.val_env("train"), episodes=4, seed=1, record=str(root / "rec"))
     return root / "run", root / "rec"
 
 
-def test_ppo_from_replay_uses_the_recorded_log_probs(policy_rec, tmp_path):
-    import objnav_train.replay_train as rt
+def test_ppo_from_replay_uses_the_recorded_log_probs(policy_rec):
+    from objnav_train.cli import load_agent
+    from objnav_train.learner import Learner
     from objnav_train.ppo import PPOConfig
 
     run, rec = policy_rec
-    cfg = TrainConfig(out=str(tmp_path / "ppo"), source="replay", replay=(str(rec),), objective="ppo",
-                      steps=100, replay_batch=10_000, init=str(run), ppo=PPOConfig(epochs=1, num_minibatches=1))
-    t = Trainer(cfg, log=lambda *_: None)
-    t.init_from(str(run))
-    seqs = [load_sequence(f) for f in t.replay_data.files]
-    batch = pack(seqs, t.mcfg.hidden)
-    assert batch.logp is not None and batch.values is not None
+    agent, _, _ = load_agent(run)
+    seqs = [load_sequence(f) for f in replay_files([str(rec)]).files]
+    batch = pack(seqs, agent.cfg.hidden)
+    assert batch.logp is not None and batch.values is not None and batch.seq_len == batch.rewards.shape[0]
     with torch.no_grad():  # the learner starts as the recording policy: new log-probs == recorded ones
-        logits, _, _ = t.agent(batch.obs, batch.hidden, batch.starts)
+        logits, _, _ = agent(batch.obs, batch.hidden, batch.starts)
     new = Categorical(logits=logits).log_prob(batch.actions)
     assert float(((new - batch.logp).abs() * batch.mask).max()) < 1e-4
-    out = rt._ppo_step(t, batch, seqs)  # one minibatch, measured before the optimizer step
+    ppo = PPOConfig(epochs=1, num_minibatches=1)
+    out = Learner(agent, ppo, None, np.random.default_rng(0)).ppo_update(batch, 0)  # measured before the step
     assert out["clip_fraction"] == 0.0 and abs(out["approx_kl"]) < 1e-6
     # the same update against behaviour log-probs of log(2) more: every ratio is 0.5, all clipped
-    t.init_from(str(run))
+    agent, _, _ = load_agent(run)
     batch.logp = batch.logp + float(np.log(2.0))
-    out = rt._ppo_step(t, batch, seqs)
+    out = Learner(agent, ppo, None, np.random.default_rng(0)).ppo_update(batch, 0)
     assert out["clip_fraction"] == pytest.approx(1.0)
     assert out["approx_kl"] == pytest.approx(0.5 - 1.0 + np.log(2.0), abs=1e-4)
 
@@ -182,12 +169,11 @@ def test_replay_ppo_through_the_cli(policy_rec, tmp_path, capsys):
 
 
 def test_stored_features_replace_the_encoder(tmp_path):
-    from objnav_data.cli.main import main as data_main
     from objnav_train.cli import load_agent
 
     rec = tmp_path / "rec"
-    record(RecordConfig(out=str(rec), split="train", episodes=2, size=32, num_scenes=1, max_steps=12, seed=4))
-    assert data_main(["features", str(rec), "--model", "rgb-resnet18", "--encoder-weights", "random"]) == 0
+    record(_record_cfg(rec, episodes=2, max_steps=12, seed=4))
+    assert train_main(["features", str(rec), "--model", "rgb-resnet18", "--encoder-weights", "random"]) == 0
     folder = rec / "features" / "rgb-resnet18"
     meta = __import__("json").loads((folder / "features.json").read_text())
     assert meta["bytes_per_step"] == 512 * 7 * 7 * 2 and meta["episodes"] == 2
@@ -209,7 +195,7 @@ def test_stored_features_replace_the_encoder(tmp_path):
 
 def test_replay_bad_inputs_exit_2(expert_rec, tmp_path, capsys):
     assert train_main(["--source", "replay", "--out", str(tmp_path / "r")]) == 2
-    assert "needs one or more recording directories" in capsys.readouterr().err
+    assert "needs recording directories" in capsys.readouterr().err
     assert train_main(["--source", "replay", str(tmp_path / "missing"), "--out", str(tmp_path / "r")]) == 2
     assert "not a recording directory" in capsys.readouterr().err
     assert train_main(["--source", "replay", str(expert_rec), "--objective", "ppo", "--steps", "10",

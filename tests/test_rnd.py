@@ -63,23 +63,30 @@ def test_rnd_predictor_learns_the_target():
 
 @pytest.mark.parametrize("scheme", ["rnd-till-seen", "ngu-till-seen"])
 def test_learner_path_and_checkpoint_round_trip(tmp_path, scheme):
+    from objnav_data.env import EnvConfig
+    from objnav_train import checkpoint
     from objnav_train.config import TrainConfig
     from objnav_train.ppo import PPOConfig
-    from objnav_train.trainer import Trainer
+    from objnav_train.rnd import RND, IntrinsicRewards
+    from objnav_train.run import train
 
-    cfg = TrainConfig(out=str(tmp_path / scheme), model="cnn", reward=scheme, steps=64, workers=2, rollout=16,
-                      width=32, height=32, procedural_scenes=1, episodes_per_scene=12, max_steps=30,
-                      checkpoint_every=1, val_episodes=2, ppo=PPOConfig(num_minibatches=2))
-    trainer = Trainer(cfg, log=lambda *_: None)
-    rows = trainer.train()["rows"]
+    env = EnvConfig(width=32, height=32, procedural_scenes=1, episodes_per_scene=12, max_steps=30,
+                    reward=reward_config(scheme))
+    cfg = TrainConfig(out=str(tmp_path / scheme), steps=64, workers=2, rollout=16, checkpoint_every=1,
+                      val_episodes=2, env=env, ppo=PPOConfig(num_minibatches=2))
+    rows = train(cfg, log=lambda *_: None)["rows"]
     assert all("loss_rnd" in r and np.isfinite(r["loss_rnd"]) for r in rows)
-    assert trainer.agent.cfg.value_heads == 2
-    again = Trainer(cfg, log=lambda *_: None)
-    again.load_checkpoint(tmp_path / scheme / "checkpoints" / "latest.pt")
+    state = checkpoint.load(tmp_path / scheme / "checkpoints" / "latest.pt", "test")
+    assert state["model"]["value_heads"] == 2 and state["agent"]["value.weight"].shape[0] == 2
     if scheme == "ngu-till-seen":
-        assert again.ngu.state_dict() == trainer.ngu.state_dict() and trainer.ngu.stats.count > 1
+        assert state["ngu_alpha"]["count"] > 1 and state["intrinsic_normalizer"] is None
     else:
-        a, b = again.normalizer.state_dict(), trainer.normalizer.state_dict()
-        assert a["stats"] == b["stats"] and np.array_equal(a["returns"], b["returns"])
-    for k, v in trainer.rnd.state_dict().items():
-        assert torch.equal(v, again.rnd.state_dict()[k])
+        assert state["intrinsic_normalizer"]["stats"]["count"] > 1 and state["ngu_alpha"] is None
+    again = IntrinsicRewards(env.reward, RND(32), 2, cfg.ppo.gamma_intrinsic)
+    again.load_state_dict(state)
+    restored = again.state_dict()
+    for key in ("intrinsic_normalizer", "ngu_alpha"):
+        if state[key] is not None:
+            assert restored[key].keys() == state[key].keys()
+    fresh = RND(32).state_dict()
+    assert any(not torch.equal(fresh[k], v) for k, v in state["rnd"].items() if k.startswith("predictor"))

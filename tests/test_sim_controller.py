@@ -55,7 +55,7 @@ def test_challenge_config_initialize_keys_accepted():
 
 
 @pytest.mark.parametrize("kwargs,match", [
-    ({"fieldOfVeiw": 60}, "unexpected keyword"),
+    ({"fieldOfVeiw": 60}, r"unknown initialize key\(s\) \[.fieldOfVeiw.\]"),
     ({"gridSize": 0.5}, "gridSize must be 0.25"),
     ({"width": 0}, "width must be an int"),
     ({"visibilityDistance": -1.0}, "visibilityDistance must be a positive number"),

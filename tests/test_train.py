@@ -17,7 +17,8 @@ SMALL = ["--workers", "2", "--rollout", "16", "--size", "32", "--checkpoint-ever
 
 def _config(tmp_path: Path) -> Path:
     cfg = tmp_path / "small.yaml"
-    cfg.write_text("procedural_scenes: 1\nepisodes_per_scene: 12\nmax_steps: 40\nreward: explore-till-seen-count\n")
+    cfg.write_text("env:\n  procedural_scenes: 1\n  episodes_per_scene: 12\n  max_steps: 40\n"
+                   "  reward: explore-till-seen-count\n")
     return cfg
 
 
@@ -40,7 +41,7 @@ def test_short_run_writes_a_run_directory(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "update 3/3" in out and "steps/s" in out and "SPL" in out
     # every rollout step was recorded, with the policy's outputs
-    from objnav_data.recording import Recording
+    from objnav_data.recording.reader import Recording
 
     r = Recording(rec)
     assert r.index.num_rows >= 1
@@ -90,7 +91,7 @@ def test_bad_inputs_exit_2(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("stepz: 10\n")
     assert train_main(["--config", str(bad)]) == 2
-    assert "unknown config key" in capsys.readouterr().err
+    assert "stepz: unknown key; known: out, source, steps" in capsys.readouterr().err
     assert train_main(["--source", "replay", "--out", str(tmp_path / "r")]) == 2
     assert "--source replay" in capsys.readouterr().err
     assert train_main(["--resume", str(tmp_path / "nothing")]) == 2
@@ -98,28 +99,28 @@ def test_bad_inputs_exit_2(tmp_path, capsys):
 
 
 def test_evaluation_subsets_spread_over_the_scenes():
+    from objnav_data.env import EnvConfig
     from objnav_train.config import TrainConfig
     from objnav_train.evaluate import evaluate_agent, spread_indices
     from objnav_train.models import ModelConfig, make_agent
-    from objnav_train.trainer import env_config_for
 
     assert spread_indices(100, 4) == [0, 25, 50, 75]
     assert spread_indices(3, 5) == spread_indices(3, None) == [0, 1, 2]
-    cfg = TrainConfig(procedural_scenes=2, episodes_per_scene=6, width=32, height=32, max_steps=5)
+    cfg = TrainConfig(env=EnvConfig(procedural_scenes=2, episodes_per_scene=6, width=32, height=32, max_steps=5))
     agent = make_agent(ModelConfig(name="cnn"))
-    r = evaluate_agent(agent, env_config_for(cfg, split="val", order="sequential"), episodes=2)
+    r = evaluate_agent(agent, cfg.val_env(), episodes=2)
     assert len({row["scene"] for row in r["rows"]}) == 2  # the first two episodes share a scene
 
 
 def test_critic_warmup_trains_only_the_value_head(tmp_path):
     from objnav_train.config import load_config
-    from objnav_train.trainer import Trainer
+    from objnav_train.run import seeded_agent
 
     cfg = _config(tmp_path)
     warm = tmp_path / "warm"  # 2 updates, both warm-up
     assert train_main(["--config", str(cfg), "--out", str(warm), "--steps", "64", "--set", "ppo.critic_warmup=2",
                        *SMALL]) == 0
-    start = Trainer(load_config(warm / "config.yaml")).agent.state_dict()  # same seed: the same initial weights
+    start = seeded_agent(load_config(warm / "config.yaml")).state_dict()  # same seed: the same initial weights
     after = _params(warm)
     assert {k for k in start if not torch.equal(start[k], after[k])} == {"value.weight", "value.bias"}
     past = tmp_path / "past"  # 1 warm-up update, then PPO moves the actor too
@@ -131,7 +132,7 @@ def test_critic_warmup_trains_only_the_value_head(tmp_path):
 
 def test_encoder_taken_from_another_run_and_frozen(tmp_path):
     from objnav_train.config import load_config
-    from objnav_train.trainer import Trainer
+    from objnav_train.run import seeded_agent
 
     cfg = _config(tmp_path)
     source = tmp_path / "source"
@@ -139,7 +140,7 @@ def test_encoder_taken_from_another_run_and_frozen(tmp_path):
     frozen = tmp_path / "frozen"
     assert train_main(["--config", str(cfg), "--out", str(frozen), "--steps", "64", "--init-encoder", str(source),
                        "--freeze-encoder", *SMALL]) == 0
-    start = Trainer(load_config(frozen / "config.yaml")).agent.state_dict()  # fresh weights of seed 7
+    start = seeded_agent(load_config(frozen / "config.yaml")).state_dict()  # fresh weights of seed 7
     src, after = _params(source), _params(frozen)
     encoder = {k for k in after if k.startswith("encoder.")}
     assert encoder and all(torch.equal(after[k], src[k]) for k in encoder)  # taken over, then unchanged

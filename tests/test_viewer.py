@@ -50,7 +50,7 @@ def test_save_rrd_verified_and_queryable(recordings, tmp_path, capsys):
     assert verify.returncode == 0, verify.stderr
     import rerun as rr
 
-    from objnav_data.recording import Recording
+    from objnav_data.recording.reader import Recording
 
     rec = Recording(recordings / "expert")
     steps = sorted(rec.index.column("steps").to_pylist())
@@ -95,19 +95,19 @@ def test_truncated_episode_opens_and_says_so(tmp_path, capsys):
     env = make_env(split="val", procedural_scenes=1, episodes_per_scene=12, width=48, height=48)
     writer = RecordingWriter(tmp_path / "cut", RecorderOptions(flush_every=2))
     obs, info = env.reset(seed=0)
-    ep = writer.begin(obs, info, "expert")
+    ep = writer.begin(info["episode_start"], obs, info["record"], "expert")
     policy = ExpertPolicy()
     for _ in range(7):
         a = policy(env)
         obs, r, term, trunc, info = env.step(a)
-        if ep.step(a, obs, r, info, term, trunc):
+        if ep.step(a, obs, info["record"], info.get("episode_end")):
             break
     ep.abort()  # what a killed recorder leaves
     part = next((tmp_path / "cut" / "episodes").glob(".*.part"))
     assert view_main([str(part), "--png", str(tmp_path / "cut.png"), "--save", str(tmp_path / "cut.rrd")]) == 0
     assert (tmp_path / "cut.png").stat().st_size > 10_000 and (tmp_path / "cut.rrd").stat().st_size > 10_000
     from viewers.episode_rerun import episode_text
-    from objnav_data.recording import read_episode
+    from objnav_data.recording.reader import read_episode
 
     assert "TRUNCATED" in episode_text(read_episode(part))
 

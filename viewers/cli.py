@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
-from objnav_data.recording import Recording, RecordingError, read_episode
+from objnav_data.recording.reader import Recording, RecordingError, read_episode
 
 
 def build_parser() -> argparse.ArgumentParser:

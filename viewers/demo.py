@@ -33,7 +33,7 @@ def record_and_view(out: Path) -> list[Path]:
     from viewers.episode_png import save_figure
 
     from objnav_data.recording.rollouts import RecordConfig, record
-    from objnav_data.recording import Recording
+    from objnav_data.recording.reader import Recording
 
     written = []
     for policy, n in (("expert", 4), ("random", 2)):
@@ -47,7 +47,7 @@ def record_and_view(out: Path) -> list[Path]:
     files = [written[0] / f for f in expert.index.column("file").to_pylist()] + \
             [written[1] / f for f in random.index.column("file").to_pylist()]
     written.append(save_rrd(files, out / "episodes.rrd"))
-    from objnav_data.recording import read_episode
+    from objnav_data.recording.reader import read_episode
 
     episodes = [read_episode(f, frames=False) for f in files]
     written.append(save_figure(episodes[:4], out / "trajectories_expert.png"))

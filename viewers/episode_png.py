@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from objnav_data.recording import RecordedEpisode
+from objnav_data.recording.reader import RecordedEpisode
 
 
 def _floor_image(meta: dict) -> tuple[np.ndarray, list[float]]:

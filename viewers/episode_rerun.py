@@ -15,7 +15,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from objnav_data.recording import RecordedEpisode
+from objnav_data.recording.reader import RecordedEpisode
 
 BLUE, ORANGE, GREEN, RED, GOLD = (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (255, 200, 0)
 FLOOR_RGB = (215, 215, 215)

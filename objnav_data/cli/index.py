@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from objnav_data.recording.writer import write_index
-from objnav_data.recording import Recording, build_index
+from objnav_data.recording.reader import Recording, build_index
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

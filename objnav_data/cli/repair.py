@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from objnav_data.recording import Recording
+from objnav_data.recording.reader import Recording
 from objnav_data.recording.repair import repair
 
 

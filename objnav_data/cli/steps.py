@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow as pa
 
 from objnav_data.dataset.episodes import save_parquet
-from objnav_data.recording import STEP_FIELDS, Recording
+from objnav_data.recording.reader import STEP_FIELDS, Recording
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

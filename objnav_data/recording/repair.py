@@ -18,7 +18,7 @@ from objnav_data.recording import schema as rs
 from objnav_data.recording.mcap_scan import scan
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.schema import SCHEMA_CLASSES, schema_data, summary_message, write_index
-from objnav_data.recording import RecordingError, build_index, episode_files, read_episode
+from objnav_data.recording.reader import RecordingError, build_index, episode_files, read_episode
 
 
 @dataclass(frozen=True)
