@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import argparse
 
+from dataclasses import replace
+
 import numpy as np
 
 from objnav_data.env import make_env
 from objnav_train.evaluate import spread_indices
-from objnav_train.trainer import env_config_for
-from train_easy import easy_setup  # the same task as the training bench (bench/ is on the path when run)
+from train_easy import easy_env  # the same task as the training bench (bench/ is on the path when run)
 
 
 def main() -> None:
@@ -29,8 +30,7 @@ def main() -> None:
     ap.add_argument("--stop-probs", type=float, nargs="+", default=[1.0, 0.25, 0.1, 0.05, 0.02])
     args = ap.parse_args()
     for reward in args.reward:
-        cfg = easy_setup(reward, args.scenes, args.actions)
-        env = make_env(env_config_for(cfg, split="train", order="sequential"))
+        env = make_env(replace(easy_env(reward, args.scenes, args.actions), order="sequential"))
         stop = env.action_names.index("Stop")
         indices = spread_indices(len(env.episodes), args.episodes)
         for p in args.stop_probs:

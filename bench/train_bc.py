@@ -14,15 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from objnav_data.env import make_env
+from objnav_data.env import EnvConfig, make_env
 from objnav_data.env.policies import RandomPolicy, run_episode
 from objnav_data.recording.rollouts import RecordConfig, record
 from objnav_train.cli import load_agent
-from objnav_train.config import TrainConfig
+from objnav_train.config import ReplayConfig, TrainConfig
 from objnav_train.evaluate import evaluate_agent
 from objnav_train.plots import plot_run
 from objnav_train.ppo import PPOConfig
-from objnav_train.trainer import Trainer, env_config_for
+from objnav_train.run import train
 
 
 def main() -> None:
@@ -45,16 +45,16 @@ def main() -> None:
     rec = out / "expert"
     if not (rec / "index.parquet").exists():
         difficulties = () if "all" in args.difficulty else tuple(args.difficulty)
-        s = record(RecordConfig(out=str(rec), split="train", episodes=args.episodes, size=args.size,
-                                num_scenes=args.scenes, max_steps=200, seed=11, difficulties=difficulties))
+        env = EnvConfig(split="train", width=args.size, height=args.size, procedural_scenes=args.scenes,
+                        max_steps=200, difficulties=difficulties)
+        s = record(RecordConfig(out=str(rec), episodes=args.episodes, seed=11, env=env))
         print(f"recorded {s['episodes']} expert episodes, {s['steps']} steps, success {s['success']:.3f}")
-    cfg = TrainConfig(out=str(out / "run"), source="replay", replay=(str(rec),), objective="bc", model="cnn",
-                      inflection_weighting=not args.no_inflection, steps=args.steps, replay_batch=args.batch,
+    replay = ReplayConfig(recordings=(str(rec),), objective="bc", inflection_weighting=not args.no_inflection,
+                          batch=args.batch)
+    cfg = TrainConfig(out=str(out / "run"), source="replay", replay=replay, steps=args.steps,
                       val_every=args.val_every, val_episodes=48, checkpoint_every=50, seed=0, threads=args.threads,
                       ppo=PPOConfig(num_minibatches=2, lr=args.lr))
-    trainer = Trainer(cfg)
-    trainer.train()
-    val = env_config_for(trainer.cfg, split="val", order="sequential")
+    val = train(cfg)["config"].val_env()
     agent, _, _ = load_agent(out / "run")
     ours = evaluate_agent(agent, val, episodes=args.val, seed=4242)
     env = make_env(val)

@@ -16,20 +16,22 @@ from pathlib import Path
 
 import numpy as np
 
-from objnav_data.env import make_env
+from objnav_data.env import EnvConfig, make_env
+from objnav_data.env.rewards import reward_config
 from objnav_data.env.policies import RandomPolicy, run_episode
 from objnav_train.cli import load_agent
 from objnav_train.config import TrainConfig
 from objnav_train.evaluate import evaluate_agent, spread_indices
 from objnav_train.plots import plot_run
 from objnav_train.ppo import PPOConfig
-from objnav_train.trainer import Trainer, env_config_for
+from objnav_train.models import ModelConfig
+from objnav_train.run import train
 
 
-def easy_setup(reward: str, scenes: int = 24, n_actions: int = 6, **run) -> TrainConfig:
-    """The bench's task: the `cnn` at 64x64 on easy episodes of procedural scenes, at most 200 steps."""
-    return TrainConfig(model="cnn", reward=reward, n_actions=n_actions, width=64, height=64, difficulties=("easy",),
-                       procedural_scenes=scenes, episodes_per_scene=48, max_steps=200, **run)
+def easy_env(reward: str, scenes: int = 24, n_actions: int = 6) -> EnvConfig:
+    """The bench's task: 64x64 frames, easy episodes of procedural scenes, at most 200 steps."""
+    return EnvConfig(reward=reward_config(reward), n_actions=n_actions, width=64, height=64, difficulties=("easy",),
+                     procedural_scenes=scenes, episodes_per_scene=48, max_steps=200)
 
 
 def main() -> None:
@@ -58,16 +60,17 @@ def main() -> None:
     ap.add_argument("--critic-warmup", type=int, default=0,
                     help="first updates that train only the value head (for --init from a BC run, as PIRLNav)")
     args = ap.parse_args()
-    cfg = easy_setup(reward=args.reward, scenes=args.scenes, n_actions=args.actions,
-                     out=args.out, steps=args.steps, workers=args.workers, rollout=args.rollout, init=args.init,
-                     init_encoder=args.init_encoder, freeze_encoder=args.freeze_encoder,
-                     initial_stop_prob=args.initial_stop_prob, checkpoint_every=20, val_every=50, val_episodes=96,
-                     ppo=PPOConfig(lr=args.lr, lr_end=args.lr / 100, gae_lambda=args.gae_lambda,
+    cfg = TrainConfig(env=easy_env(args.reward, args.scenes, args.actions),
+                      model=ModelConfig(name="cnn", freeze_encoder=args.freeze_encoder,
+                                        initial_stop_prob=args.initial_stop_prob),
+                      out=args.out, steps=args.steps, workers=args.workers, rollout=args.rollout, init=args.init,
+                      init_encoder=args.init_encoder, checkpoint_every=20, val_every=50, val_episodes=96,
+                      ppo=PPOConfig(lr=args.lr, lr_end=args.lr / 100, gae_lambda=args.gae_lambda,
                                    num_minibatches=args.minibatches, seq_len=64, epochs=args.epochs,
                                    entropy_coef=args.entropy, normalize_advantages=args.norm_adv,
                                    critic_warmup=args.critic_warmup))
-    Trainer(cfg).train()
-    val = env_config_for(cfg, split="val", order="sequential")
+    train(cfg)
+    val = cfg.val_env()
     agent, _, _ = load_agent(Path(args.out))
     ours = evaluate_agent(agent, val, episodes=args.episodes, seed=4242)
     env = make_env(val)

@@ -14,9 +14,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from objnav_train.config import TrainConfig
+from objnav_data.env import EnvConfig
+from objnav_data.env.rewards import reward_config
+from objnav_train.config import ReplayConfig, TrainConfig
 from objnav_train.ppo import PPOConfig
-from objnav_train.trainer import Trainer
+from objnav_train.run import train
 
 
 def main() -> None:
@@ -26,20 +28,20 @@ def main() -> None:
     ap.add_argument("--rollout", type=int, default=128)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = TrainConfig(out=tmp, model="cnn", reward="explore-till-seen-count", workers=2, rollout=args.rollout,
-                          steps=2 * args.rollout * args.updates, width=args.size, height=args.size,
-                          procedural_scenes=2, checkpoint_every=10**6, val_episodes=2,
-                          ppo=PPOConfig(num_minibatches=2, seq_len=64))
-        rows = Trainer(replace(cfg, record=f"{tmp}/rec"), log=lambda *_: None).train()["rows"][1:]
+        env = EnvConfig(width=args.size, height=args.size, procedural_scenes=2,
+                        reward=reward_config("explore-till-seen-count"))
+        cfg = TrainConfig(out=tmp, workers=2, rollout=args.rollout, steps=2 * args.rollout * args.updates,
+                          checkpoint_every=10**6, val_episodes=2, env=env, ppo=PPOConfig(num_minibatches=2, seq_len=64))
+        rows = train(replace(cfg, record=f"{tmp}/rec"), log=lambda *_: None)["rows"][1:]
         env = np.median([r["env_steps_per_s"] for r in rows])  # the first update warms the envs up
         learn = np.median([r["learner_samples_per_s"] for r in rows])
         print(f"live: cnn, 2 workers, {args.size}x{args.size}, rollout {args.rollout}: env steps/s {env:,.0f} "
               f"(collecting, policy forward included), learner samples/s {learn:,.0f} (4 epochs, sequences of 64), "
               f"median of {len(rows)} updates")
         for objective in ("ppo", "bc"):
-            rcfg = replace(cfg, out=f"{tmp}/replay-{objective}", source="replay", replay=(f"{tmp}/rec",),
-                           objective=objective, replay_batch=cfg.batch, steps=cfg.batch * args.updates)
-            rows = Trainer(rcfg, log=lambda *_: None).train()["rows"][1:]
+            rcfg = replace(cfg, out=f"{tmp}/replay-{objective}", source="replay", steps=cfg.batch * args.updates,
+                           replay=ReplayConfig(recordings=(f"{tmp}/rec",), objective=objective, batch=cfg.batch))
+            rows = train(rcfg, log=lambda *_: None)["rows"][1:]
             learn = np.median([r["learner_samples_per_s"] for r in rows])
             wait = np.median([r["replay_wait_fraction"] for r in rows])
             pad = np.median([r["padding_fraction"] for r in rows])

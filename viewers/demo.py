@@ -32,13 +32,14 @@ def record_and_view(out: Path) -> list[Path]:
     from viewers.cli import save_rrd
     from viewers.episode_png import save_figure
 
+    from objnav_data.env import EnvConfig
+    from objnav_data.recording import Recording, read_episode
     from objnav_data.recording.rollouts import RecordConfig, record
-    from objnav_data.recording.reader import Recording
 
     written = []
     for policy, n in (("expert", 4), ("random", 2)):
-        config = RecordConfig(out=str(out / f"recording-{policy}"), policy=policy, episodes=n, num_scenes=2,
-                              size=224, seed=1)
+        config = RecordConfig(out=str(out / f"recording-{policy}"), policy=policy, episodes=n, seed=1,
+                              env=EnvConfig(split="val", procedural_scenes=2, width=224, height=224))
         s = record(config)
         print(f"{policy}: {s['episodes']} episodes, {s['steps']} steps, success {s['success']:.2f}, "
               f"SPL {s['spl']:.2f}, {s['bytes'] / 1e6:.1f} MB")
@@ -47,8 +48,6 @@ def record_and_view(out: Path) -> list[Path]:
     files = [written[0] / f for f in expert.index.column("file").to_pylist()] + \
             [written[1] / f for f in random.index.column("file").to_pylist()]
     written.append(save_rrd(files, out / "episodes.rrd"))
-    from objnav_data.recording.reader import read_episode
-
     episodes = [read_episode(f, frames=False) for f in files]
     written.append(save_figure(episodes[:4], out / "trajectories_expert.png"))
     written.append(save_figure([episodes[0], episodes[4]], out / "trajectories_expert_vs_random.png"))

@@ -119,7 +119,8 @@ def make_policy(name: str, seed: int = 0):
 def run_episode(env: ObjectNavEnv, policy, options: dict | None = None, seed: int | None = None) -> dict:
     """One episode; returns the final info (success, spl, ...)."""
     env.reset(seed=seed, options=options)
-    policy.reset()
+    if hasattr(policy, "reset"):  # any callable env -> action is a policy; a reset is optional
+        policy.reset()
     while True:
         _, _, terminated, truncated, info = env.step(policy(env))
         if terminated or truncated:
