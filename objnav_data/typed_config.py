@@ -323,8 +323,12 @@ def flag_values(cls, args: argparse.Namespace, flags: list[Flag]) -> list[tuple[
     return out
 
 
+class UsageError(ObjnavError):
+    """A command line argparse refused (unknown flag, missing value)."""
+
+
 class OneLineParser(argparse.ArgumentParser):
-    """argparse whose usage errors are one line and exit status 2 (no usage block)."""
+    """argparse whose usage errors raise `UsageError` (one line, exit 2 from the CLI), no usage block."""
 
     def error(self, message: str) -> typing.NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        raise UsageError(f"{message} (see {self.prog} --help)")

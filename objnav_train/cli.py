@@ -187,8 +187,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("objnav-train: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
         return 130
-    except SystemExit as exc:  # argparse: --help (0) or a usage error, already printed as one line (2)
-        return exc.code if isinstance(exc.code, int) else 2
 
 
 if __name__ == "__main__":

@@ -25,8 +25,9 @@ def build_parser() -> OneLineParser:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-    except SystemExit as exc:  # --help (0) or a usage error, already printed as one line (2)
-        return exc.code if isinstance(exc.code, int) else 2
+    except ObjnavError as exc:
+        print(f"objnav-data: error: {exc}", file=sys.stderr)
+        return 2
     try:
         return args.run(args) or 0
     except ObjnavError as exc:

@@ -53,9 +53,6 @@ def config_from_args(args) -> RecordConfig:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-    except SystemExit as exc:  # --help (0) or a usage error, already printed as one line (2)
-        return exc.code if isinstance(exc.code, int) else 2
-    try:
         if args.resimulate:
             r = resimulate(args.resimulate)
             ok = r["poses_match"] and r["frames_match"]
