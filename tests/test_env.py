@@ -33,9 +33,9 @@ def test_registered_ids_and_gym_make():
     assert "PassiveEnvChecker" in str(env)  # gymnasium's env checker stays on
     obs, info = env.reset(seed=0)
     assert obs["rgb"].shape == (48, 48, 3) and info["scene"].startswith("Procedural_Val")
-    for _ in range(3):
-        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        assert env.observation_space.contains(obs)
+    for action in (0, 1, 2):  # moves and turns (no Stop): the episode goes on
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert env.observation_space.contains(obs) and not terminated
     assert "ObjNav/RoboTHOR-v0" in gym.registry
 
 
