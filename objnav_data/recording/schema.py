@@ -125,7 +125,10 @@ INDEX_COLUMNS = tuple(INDEX_SCHEMA.names)
 
 
 def index_table(rows: list[dict]) -> pa.Table:
-    """Index rows (dicts with INDEX_COLUMNS) as a table sorted by record id."""
+    """Index rows (dicts with exactly INDEX_COLUMNS, whoever built them) as a table sorted by record id."""
+    for row in rows:
+        if row.keys() != set(INDEX_COLUMNS):
+            raise ValueError(f"index row of {row.get('record_id')!r} has columns {sorted(row)}, not {INDEX_COLUMNS}")
     return pa.Table.from_pylist(sorted(rows, key=lambda r: r["record_id"]), schema=INDEX_SCHEMA)
 
 
