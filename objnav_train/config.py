@@ -11,9 +11,10 @@ from typing import ClassVar
 
 from objnav_data.env import EnvConfig
 from objnav_data.env.config import SPLITS
+from objnav_data.env.vector import MODES as VECTOR_MODES
 from objnav_data.typed_config import check, from_dict, load_yaml, save_yaml, to_dict
 
-from .models import ModelConfig
+from .models import ModelConfig, model_config
 from .ppo import PPOConfig
 
 SOURCES = ("live", "replay")
@@ -39,14 +40,18 @@ class ReplayConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """A training run. `env.seed` is the run's `seed`, and `env.depth` follows the model."""
+    """A training run. `env.seed` is the run's `seed`, and `env.depth` follows the model. The
+    defaults are the CPU default (`configs/cnn-cpu.yaml`): the `cnn` (cpu encoder, GRU 128) at
+    64x64, 32 envs in this process x 32 steps per update, PPO's 4 epochs in 2 minibatches of 16
+    sequences of 32 steps; the study's settings are in `configs/rgb*-resnet18-*.yaml`."""
 
     out: str = "runs/objnav"
     source: str = "live"  # live | replay (train from recordings)
     steps: int = 200_000  # environment steps in all (the study's budgets: 10M, 20M, 50M)
     budget: str = ""  # a name for the budget, e.g. "study-50M"
-    workers: int = 2
-    rollout: int = 128  # steps per worker per update (the study: 256 x 32 workers)
+    workers: int = 32  # environments (the study: 32)
+    rollout: int = 32  # steps per environment per update (the study: 256)
+    vector: str = "in_process"  # in_process: all envs in the learner's process | processes: one each
     seed: int = 0
     threads: int = 2  # torch threads in the learner (the env workers idle while it learns)
     checkpoint_every: int = 10  # updates
@@ -57,8 +62,8 @@ class TrainConfig:
     init: str | None = None  # start from this checkpoint's (or run directory's) agent weights
     init_encoder: str | None = None  # take only the encoder's weights from this checkpoint (or run directory)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(width=64, height=64))
-    model: ModelConfig = field(default_factory=ModelConfig)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
+    model: ModelConfig = field(default_factory=model_config)
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(num_minibatches=2, seq_len=32))  # CPU-sized
     replay: ReplayConfig = field(default_factory=ReplayConfig)
 
     ALIASES: ClassVar[dict[str, str]] = {"reward": "env.reward"}
@@ -68,6 +73,7 @@ class TrainConfig:
         check(1 <= self.steps <= 10**12, "steps", f"must be from 1 to 10**12, got {self.steps!r}")
         check(1 <= self.workers <= 1024, "workers", f"must be from 1 to 1024, got {self.workers!r}")
         check(self.rollout >= 1, "rollout", f"must be at least 1, got {self.rollout!r}")
+        check(self.vector in VECTOR_MODES, "vector", f"must be one of {', '.join(VECTOR_MODES)}, got {self.vector!r}")
         check(0 <= self.seed < 2**31, "seed", f"must be from 0 to 2**31 - 1, got {self.seed!r}")
         check(1 <= self.threads <= 256, "threads", f"must be from 1 to 256, got {self.threads!r}")
         check(self.checkpoint_every >= 1, "checkpoint_every", f"must be at least 1, got {self.checkpoint_every!r}")
@@ -75,8 +81,8 @@ class TrainConfig:
         check(self.val_episodes >= 1, "val_episodes", f"must be at least 1, got {self.val_episodes!r}")
         check(self.val_split in SPLITS, "val_split", f"must be one of {', '.join(SPLITS)}, got {self.val_split!r}")
         seq = self.ppo.seq_len
-        check(self.source == "replay" or not seq or self.rollout % seq == 0, "ppo.seq_len",
-              f"must divide rollout ({self.rollout}), got {seq}")
+        check(self.source == "replay" or not seq or seq >= self.rollout or self.rollout % seq == 0, "ppo.seq_len",
+              f"must divide rollout ({self.rollout}) (or be 0 or at least the rollout: whole rollouts), got {seq}")
         if self.source == "replay":
             check(bool(self.replay.recordings), "replay.recordings",
                   "--source replay needs recording directories: objnav-train --source replay DIR [DIR...]")

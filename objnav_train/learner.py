@@ -5,6 +5,8 @@ cloning. Pure loss functions live in `ppo.py` and `bc.py`; nothing here steps an
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 from torch.distributions import Categorical
@@ -24,6 +26,7 @@ class Learner:
         if rnd is not None:
             params += list(rnd.predictor.parameters())
         self.optimizer = torch.optim.Adam(params, lr=ppo.lr, eps=1e-5)
+        self.timings = dict.fromkeys(("advantages_s", "backward_s", "optimizer_s"), 0.0)  # summed, for the profile
 
     def set_lr(self, update: int, n_updates: int) -> float:
         lr = linear_lr(update, n_updates, self.cfg.lr, self.cfg.lr_end)
@@ -42,16 +45,22 @@ class Learner:
         return adv, returns[..., None]
 
     def _step(self, loss: torch.Tensor, params: list) -> float:
+        t0 = time.perf_counter()
         self.optimizer.zero_grad()
         loss.backward()
+        t1 = time.perf_counter()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)
         self.optimizer.step()
+        self.timings["backward_s"] += t1 - t0
+        self.timings["optimizer_s"] += time.perf_counter() - t1
         return float(grad_norm)
 
     def ppo_update(self, b: Batch, update: int) -> dict:
         """`epochs` passes of clipped PPO over the batch's sequences; the mean of each loss term."""
         cfg, agent = self.cfg, self.agent
+        t0 = time.perf_counter()
         adv, returns = self.advantages(b)
+        self.timings["advantages_s"] += time.perf_counter() - t0
         T, N = b.rewards.shape
         seq = b.seq_len
         warmup = update < cfg.critic_warmup  # the critic catches up with a pretrained actor first

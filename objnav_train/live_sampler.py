@@ -1,16 +1,20 @@
-"""`LiveSampler`: rollouts of the current policy on live environments (gymnasium
-`AsyncVectorEnv` workers), into storage allocated once as (T, N, ...) tensors, handed to the
-learner as a `Batch`. Episode metrics of the rollout come with it; the recorder, when set,
+"""`LiveSampler`: rollouts of the current policy on live environments (a gymnasium vector env:
+all envs in this process, or one process each), into storage allocated once as (T, N, ...)
+tensors, handed to the learner as a `Batch`. The policy runs once per step for all envs, under
+`torch.inference_mode`. Episode metrics of the rollout come with it; the recorder, when set,
 writes every step with the policy's outputs."""
 
 from __future__ import annotations
+
+import time
 
 import gymnasium as gym
 import numpy as np
 import torch
 from torch.distributions import Categorical
 
-from objnav_data.env import EnvConfig, EnvFactory
+from objnav_data.env import EnvConfig
+from objnav_data.env.vector import make_vector_env
 
 from .batch import Batch
 from .models import ObjectNavAgent
@@ -23,19 +27,18 @@ def obs_to_torch(obs: dict) -> dict:
     return {k: torch.as_tensor(np.asarray(v)) for k, v in obs.items()}
 
 
-def make_envs(env: EnvConfig, workers: int) -> gym.vector.AsyncVectorEnv:
-    """`workers` env processes, worker k seeded `env.seed + 1000 k`, reset in the same step."""
-    return gym.vector.AsyncVectorEnv([EnvFactory(env, worker=k) for k in range(workers)],
-                                     autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+def make_envs(env: EnvConfig, n: int, mode: str = "in_process") -> gym.vector.VectorEnv:
+    """`n` envs, env k seeded `env.seed + 1000 k`, reset in the same step (`objnav_data.env.vector`)."""
+    return make_vector_env(env, n, mode)
 
 
 class LiveSampler:
-    def __init__(self, envs: gym.vector.AsyncVectorEnv, agent: ObjectNavAgent, rollout: int, seq_len: int,
+    def __init__(self, envs: gym.vector.VectorEnv, agent: ObjectNavAgent, rollout: int, seq_len: int,
                  intrinsic: IntrinsicRewards | None = None, recorder: TrainingRecorder | None = None) -> None:
         self.envs, self.agent, self.intrinsic, self.recorder = envs, agent, intrinsic, recorder
         n = envs.num_envs
         self.T, self.N = rollout, n
-        self.seq_len = seq_len or rollout
+        self.seq_len = seq_len if 0 < seq_len < rollout else rollout  # 0 or longer: whole rollouts
         heads = agent.value_heads
         space = envs.single_observation_space
         self.obs = {k: torch.zeros((rollout, n) + s.shape, dtype=torch.as_tensor(np.zeros((), s.dtype)).dtype)
@@ -75,7 +78,9 @@ class LiveSampler:
         agent, T, N = self.agent, self.T, self.N
         finished: list[dict] = []
         next_obs, next_start, hidden = self.next_obs, self.next_start, self.hidden
-        with torch.no_grad():
+        clock = time.perf_counter
+        t_policy = t_env = 0.0
+        with torch.inference_mode():
             for t in range(T):
                 for k, v in next_obs.items():
                     self.obs[k][t] = v
@@ -83,11 +88,15 @@ class LiveSampler:
                 hidden = hidden * (1.0 - next_start).view(1, N, 1)
                 if t % self.seq_len == 0:
                     self.hidden_at[t // self.seq_len] = hidden[0]
+                t0 = clock()
                 logits, values, hidden = agent({k: v[None] for k, v in next_obs.items()}, hidden, torch.zeros(1, N))
                 dist = Categorical(logits=logits[0])
                 action = dist.sample()
                 self.actions[t], self.logp[t], self.values[t] = action, dist.log_prob(action), values[0]
+                t1 = clock()
                 obs, reward, term, trunc, infos = self.envs.step(action.numpy())
+                t_env += clock() - t1
+                t_policy += t1 - t0
                 done = np.logical_or(term, trunc)
                 self.rewards[t] = torch.as_tensor(reward, dtype=torch.float32)
                 self.dones[t] = torch.as_tensor(done, dtype=torch.float32)
@@ -105,6 +114,7 @@ class LiveSampler:
             _, last_values, _ = agent({k: v[None] for k, v in next_obs.items()},
                                       hidden * (1.0 - next_start).view(1, N, 1), torch.zeros(1, N))
         self.next_obs, self.next_start, self.hidden = next_obs, next_start, hidden
+        self.timings = {"env_s": t_env, "policy_s": t_policy}  # of this rollout, for the profile
         batch = Batch(obs=self.obs, starts=self.starts, actions=self.actions, rewards=self.rewards, dones=self.dones,
                       seq_len=self.seq_len, hidden=self.hidden_at, logp=self.logp, values=self.values,
                       last_values=last_values[0], rewards_i=self.rewards_i if self.intrinsic is not None else None)
@@ -115,7 +125,7 @@ class LiveSampler:
         rgb = np.array(obs["rgb"])
         for i in np.flatnonzero(done):
             rgb[i] = infos["final_obs"][i]["rgb"]
-        with torch.no_grad():
+        with torch.inference_mode():
             features = self.agent.features(torch.as_tensor(rgb))
         inputs = [(env_info(infos["final_info"], i) if done[i] else env_info(infos, i))["intrinsic_inputs"]
                   for i in range(len(done))]

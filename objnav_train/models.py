@@ -7,7 +7,10 @@
   3 channels through the same frozen ResNet18, its own compressor); each stream concatenated with
   the goal tensor and 1x1-convolved to 32x7x7; both concatenated, 1x1 conv to 32x7x7 -> GRU.
 - `cnn`: a small trainable CNN for CPU-sized runs, any frame size, to 32x7x7 -> the same goal
-  tiling, GRU(512) and heads.
+  tiling, a GRU and heads. Its encoder (`cnn_encoder`) is `cpu` (8x8 stride 4, 4x4 stride 2, 2x2:
+  3 -> 16 -> 16 -> 32 channels, 7x7 at 64x64; a third of `small`'s cost) or `small` (the first
+  wave's 5x5, 3x3, 3x3 stride-2 convs, 3 -> 16 -> 32 -> 32, pooled to 7x7), and its GRU is
+  CNN_HIDDEN wide unless set; both chosen by measurement (`bench/train_speed.py`, README).
 Value heads: one, or two (extrinsic, intrinsic) for the RND-style schemes.
 """
 
@@ -25,6 +28,8 @@ from objnav_data.errors import ObjnavError
 from objnav_data.typed_config import check
 
 MODELS = ("rgb-resnet18", "rgbd-resnet18", "cnn")
+CNN_ENCODERS = ("cpu", "small")
+CNN_HIDDEN = 128  # the cnn's GRU width when not set: 4x cheaper to train than 512 on 2 cores
 N_GOALS = 12
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -35,7 +40,8 @@ class ModelConfig:
     """The agent a run trains; its action count and value heads come from the env and the reward."""
 
     name: str = "cnn"  # rgb-resnet18 | rgbd-resnet18 | cnn
-    hidden: int = 512  # GRU width
+    hidden: int = 512  # GRU width (the study's; `model: cnn` in a config takes CNN_HIDDEN)
+    cnn_encoder: str = "cpu"  # cnn only: cpu | small
     goal_dim: int = 32
     encoder_weights: str = "imagenet"  # "imagenet" (local torch cache), a file path, or "random"
     initial_stop_prob: float = 0.0  # Stop's probability at initialisation (the last action); 0: uniform
@@ -43,8 +49,14 @@ class ModelConfig:
 
     NAME_FIELD: ClassVar[str] = "name"
 
+    @classmethod
+    def build(cls, **values) -> "ModelConfig":
+        return model_config(**values)
+
     def __post_init__(self) -> None:
         check(self.name in MODELS, "name", f"unknown model {self.name!r}; known: {', '.join(MODELS)}")
+        check(self.cnn_encoder in CNN_ENCODERS, "cnn_encoder",
+              f"must be one of {', '.join(CNN_ENCODERS)}, got {self.cnn_encoder!r}")
         check(1 <= self.hidden <= 8192, "hidden", f"must be from 1 to 8192, got {self.hidden!r}")
         check(1 <= self.goal_dim <= 1024, "goal_dim", f"must be from 1 to 1024, got {self.goal_dim!r}")
         check(0.0 <= self.initial_stop_prob < 1.0, "initial_stop_prob",
@@ -81,6 +93,28 @@ def _compressor() -> nn.Module:
     return nn.Sequential(nn.Conv2d(512, 128, 1), nn.ReLU(), nn.Conv2d(128, 32, 1), nn.ReLU())
 
 
+def model_config(name: str = "cnn", **given) -> ModelConfig:
+    """`name`'s defaults (the cnn's GRU is CNN_HIDDEN wide), then the fields given."""
+    if name == "cnn":
+        given.setdefault("hidden", CNN_HIDDEN)
+    return ModelConfig(name=name, **given)
+
+
+class CPUCNN(nn.Module):
+    """The cnn's CPU-sized encoder: a strided stem as Nature-CNN's, any frame size -> 32x7x7."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Conv2d(3, 16, 8, stride=4, padding=2), nn.ReLU(),
+                                 nn.Conv2d(16, 16, 4, stride=2, padding=1), nn.ReLU(),
+                                 nn.Conv2d(16, 32, 2), nn.ReLU())
+        self.pool = nn.AdaptiveAvgPool2d(7)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.net(x)
+        return y if y.shape[-2:] == (7, 7) else self.pool(y)  # 64x64 frames give 7x7 as they are
+
+
 class SmallCNN(nn.Module):
     """Trainable CNN encoder for CPU-sized runs: any frame size -> 32x7x7."""
 
@@ -103,7 +137,7 @@ class ObjectNavAgent(nn.Module):
         self.cfg, self.n_actions, self.value_heads = cfg, n_actions, value_heads
         self.goal = nn.Embedding(N_GOALS, cfg.goal_dim)
         if cfg.name == "cnn":
-            self.encoder = SmallCNN()
+            self.encoder = CPUCNN() if cfg.cnn_encoder == "cpu" else SmallCNN()
             self.encoder.requires_grad_(not cfg.freeze_encoder)
             self.rgb_compress = nn.Identity()
         else:
@@ -187,35 +221,31 @@ class ObjectNavAgent(nn.Module):
         if t == 1 or not bool(starts[1:].any()):
             h, hidden = self.gru(x, hidden)
         else:
-            h, hidden = self._gru_segments(x, hidden, starts)
+            h, hidden = self._gru_masked(x, hidden, starts)
         return self.policy(h), self.value(h), hidden
 
-    def _gru_segments(self, x: torch.Tensor, hidden: torch.Tensor, starts: torch.Tensor):
-        """The GRU over (T, N) steps with resets inside: every episode segment becomes its own packed
-        sequence (zero state, or the carried state for each column's first one), so one GRU call
-        covers them all instead of one call per reset."""
-        t, n = starts.shape
-        begins = starts.bool().clone()
-        begins[0] = True
-        col, t0 = begins.T.nonzero(as_tuple=True)  # segments ordered by column, then time
-        new_col = col[1:] != col[:-1]
-        first = torch.cat([new_col.new_ones(1), new_col])  # each column's first segment
-        last = torch.cat([new_col, new_col.new_ones(1)])  # and its last
-        end = torch.cat([t0[1:], t0.new_full((1,), t)])
-        end[last] = t
-        lengths = end - t0
-        offsets = torch.arange(int(lengths.max()))
-        rows = (t0[None] + offsets[:, None]).clamp_max(t - 1)  # (L, S) time index of each padded step
-        cols = col[None].expand_as(rows)
-        h0 = torch.zeros(1, len(col), hidden.shape[-1], dtype=x.dtype)
-        h0[:, first] = hidden[:, col[first]]
-        packed = nn.utils.rnn.pack_padded_sequence(x[rows, cols], lengths, enforce_sorted=False)
-        out, h_n = self.gru(packed, h0)
-        out, _ = nn.utils.rnn.pad_packed_sequence(out, total_length=len(offsets))
-        valid = offsets[:, None] < lengths[None]
-        h = x.new_empty(t, n, out.shape[-1])
-        h[rows[valid], cols[valid]] = out[valid]
-        return h, h_n[:, last]
+    def _gru_masked(self, x: torch.Tensor, hidden: torch.Tensor, starts: torch.Tensor):
+        """The GRU over (T, N) steps with resets inside: the input projection of all steps in one
+        matrix product, then the recurrence step by step with the state zeroed where an episode
+        starts (nn.GRU's equations and weights; 2.6x faster than packing the episode segments as
+        separate sequences at GRU 128, 1.8x at 512, with 15% resets, and within 3e-7 of it)."""
+        t, n, _ = x.shape
+        g = self.gru
+        gi = torch.addmm(g.bias_ih_l0, x.reshape(t * n, -1), g.weight_ih_l0.t()).view(t, n, -1)
+        keep = (1.0 - starts).unsqueeze(-1)
+        keep[0] = 1.0  # the first step's reset was applied to the carried state already
+        h = hidden[0]
+        out = []
+        for k in range(t):
+            h = h * keep[k]
+            gh = torch.addmm(g.bias_hh_l0, h, g.weight_hh_l0.t())
+            i_r, i_z, i_n = gi[k].chunk(3, 1)
+            h_r, h_z, h_n = gh.chunk(3, 1)
+            r, z = torch.sigmoid(i_r + h_r), torch.sigmoid(i_z + h_z)
+            cand = torch.tanh(i_n + r * h_n)
+            h = cand + z * (h - cand)
+            out.append(h)
+        return torch.stack(out), h[None]
 
 
 def make_agent(cfg: ModelConfig, n_actions: int = 6, value_heads: int = 1) -> ObjectNavAgent:

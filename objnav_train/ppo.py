@@ -29,7 +29,7 @@ class PPOConfig:
     value_clip: float = 0.1
     max_grad_norm: float = 0.5
     num_minibatches: int = 16  # batch 8192 / minibatch 512 in the study
-    seq_len: int = 0  # steps per training sequence; 0: the whole rollout of an environment
+    seq_len: int = 0  # steps per training sequence; 0 (or more than the rollout): an env's whole rollout
     normalize_advantages: bool = False  # on for the baseline, off for the proposed agents
     gamma_intrinsic: float = 0.99
     beta_extrinsic: float = 1.0

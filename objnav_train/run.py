@@ -117,7 +117,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         recorder = None
         if cfg.record and not resume:
             recorder = TrainingRecorder(cfg.record, {"train_config": to_dict(cfg)})
-        sampler = LiveSampler(make_envs(cfg.env, cfg.workers), agent, cfg.rollout, cfg.ppo.seq_len, intrinsic,
+        sampler = LiveSampler(make_envs(cfg.env, cfg.workers, cfg.vector), agent, cfg.rollout, cfg.ppo.seq_len, intrinsic,
                               recorder)
         seeds = [cfg.seed + k for k in range(cfg.workers)]
         try:
@@ -136,6 +136,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
             t0 = time.perf_counter()
             batch, collected = sampler.collect()
             t1 = time.perf_counter()
+            spent = dict(learner.timings)
             if data is not None and cfg.replay.objective == "bc":
                 losses, passes = learner.bc_update(batch), 1
             else:
@@ -153,7 +154,10 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
                 runlog.episodes += collected
                 row.update(episode_means(collected), env_steps_per_s=batch.n_steps / (t1 - t0),
                            learner_samples_per_s=batch.n_steps * passes / learn_s,
-                           intrinsic_reward=float(sampler.rewards_i.mean()))
+                           intrinsic_reward=float(sampler.rewards_i.mean()),
+                           time_env_s=sampler.timings["env_s"], time_policy_s=sampler.timings["policy_s"],
+                           time_collect_s=t1 - t0, time_learn_s=learn_s,
+                           **{f"time_{k}": learner.timings[k] - spent[k] for k in spent})
             row.update(losses)
             runlog.add(row)
             runlog.progress(row, replay=data is not None)

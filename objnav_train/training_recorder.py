@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
+
 from objnav_data.recording.writer import EpisodeWriter, RecordingWriter
 
 from .vector_info import env_info
@@ -17,8 +19,7 @@ class TrainingRecorder:
         self.seq = 0
 
     def _begin(self, obs: dict, i: int, info: dict) -> EpisodeWriter:
-        ep = self.writer.begin(info["episode_start"], {k: v[i] for k, v in obs.items()}, info["record"],
-                               policy="ppo", seq=self.seq)
+        ep = self.writer.begin(info["episode_start"], _own(obs, i), info["record"], policy="ppo", seq=self.seq)
         self.seq += 1
         return ep
 
@@ -36,9 +37,15 @@ class TrainingRecorder:
                 self.writer.finished(ep)
                 self.episodes[i] = self._begin(obs, i, env_info(infos, i))
             else:
-                ep.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, env_info(infos, i)["record"], None, out)
+                ep.step(int(actions[i]), _own(obs, i), env_info(infos, i)["record"], None, out)
 
     def close(self) -> None:
         for ep in self.episodes:
             ep.abort()  # episodes in flight stay as readable .part files
         self.writer.close()
+
+
+def _own(obs: dict, i: int) -> dict:
+    """Env i's observation, copied: an in-process vector env reuses its arrays at the next step,
+    and the writer keeps an observation until the step after it."""
+    return {k: np.array(v[i]) for k, v in obs.items()}

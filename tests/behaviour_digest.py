@@ -61,7 +61,7 @@ def run_digest(run: Path) -> str:
         for k in sorted(state["rnd"]):
             _update(h, state["rnd"][k])
     for row in pq.read_table(run / "metrics.parquet").to_pylist():
-        _update(h, {k: v for k, v in row.items() if k not in TIMING_COLUMNS})
+        _update(h, {k: v for k, v in row.items() if k not in TIMING_COLUMNS and not k.startswith("time_")})
     val = run / "val.parquet"
     if val.exists():
         _update(h, pq.read_table(val).to_pylist())

@@ -1,9 +1,14 @@
-"""The layout redesign changed no behaviour: the same seeds give the same recorded episodes (every
-decoded value) and the same trained weights and losses, bit for bit, as the code before it.
+"""Fixed seeds give the same recorded episodes (every decoded value) and the same trained weights
+and losses, bit for bit, as the stored digests; see `behaviour_digest.py` for what is digested.
 
-`tests/data/behaviour_digests.json` was written by the code before the redesign from exactly
-these commands (the pre-redesign spelling of the flags, e.g. `--set procedural_scenes=1` where
-these say `--set env.procedural_scenes=1`); see `behaviour_digest.py` for what is digested.
+History of `tests/data/behaviour_digests.json`: written by the code before the layout redesign
+(commit bac5a08) from exactly these commands (in the old spelling of the flags, e.g. `--set
+procedural_scenes=1` for `--set env.procedural_scenes=1`), and matched by the redesigned code.
+The throughput work then replaced the GRU's packed-segment path with a masked step loop (within
+3e-7 of it, 2.6x faster): with the old path put back, all seven digests still matched the
+pre-redesign ones; with the new one the two scripted recordings match and the five that depend
+on learnt weights (the live run's recording, the four runs) were written anew. The first wave's
+agent and env processes are pinned below, so the CPU defaults can move without touching this.
 """
 
 import json
@@ -17,10 +22,13 @@ from objnav_train.cli import main as train_main
 
 EXPECTED = json.loads((Path(__file__).parent / "data" / "behaviour_digests.json").read_text())
 RECORD = ["--episodes", "3", "--size", "32", "--num-scenes", "2", "--split", "val", "--seed", "3", "--max-steps", "60"]
-LIVE = ["--workers", "2", "--rollout", "16", "--size", "32", "--checkpoint-every", "1", "--val-episodes", "4",
+# the first wave's agent and env processes, which the digests were made with
+FIRST_WAVE = ["--set", "model.hidden=512", "--set", "model.cnn_encoder=small", "--set", "vector=processes",
+              "--set", "ppo.seq_len=0"]
+LIVE = [*FIRST_WAVE, "--workers", "2", "--rollout", "16", "--size", "32", "--checkpoint-every", "1", "--val-episodes", "4",
         "--num-minibatches", "2", "--seed", "7", "--set", "env.procedural_scenes=1", "--set", "env.episodes_per_scene=12",
         "--set", "env.max_steps=40"]
-REPLAY = ["--replay-batch", "32", "--val-episodes", "4", "--num-minibatches", "2", "--seed", "7", "--checkpoint-every",
+REPLAY = [*FIRST_WAVE, "--replay-batch", "32", "--val-episodes", "4", "--num-minibatches", "2", "--seed", "7", "--checkpoint-every",
           "1"]
 
 

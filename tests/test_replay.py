@@ -13,6 +13,7 @@ from objnav_data.env import EnvConfig
 from objnav_data.recording.rollouts import RecordConfig, record
 from objnav_train.cli import main as train_main
 from objnav_train.config import ReplayConfig, TrainConfig
+from objnav_train.ppo import PPOConfig
 from objnav_train.bc import inflection_coefficient, inflection_weights
 from objnav_train.replay import ReplayStream, Sequence, load_sequence, pack, replay_files
 from objnav_train.run import train
@@ -89,7 +90,7 @@ def _bc_cfg(rec: Path, out: Path, steps: int = 1200, batch: int = 200, inflectio
             ) -> TrainConfig:
     replay = ReplayConfig(recordings=(str(rec),), objective="bc", batch=batch, inflection_weighting=inflection_weighting)
     return TrainConfig(out=str(out), source="replay", replay=replay, steps=steps, val_episodes=1, checkpoint_every=2,
-                       seed=5)
+                       seed=5, ppo=PPOConfig(num_minibatches=16, lr=1e-3))  # 16 gradient steps per update
 
 
 def test_bc_loss_decreases_on_expert_recordings(expert_rec, tmp_path):

@@ -272,16 +272,18 @@ def spl(success: bool, shortest: float | None, path: float) -> float:
     return float(shortest / max(path, shortest))
 
 
-def make_env(config: EnvConfig | None = None, render_mode: str | None = None, **overrides) -> ObjectNavEnv:
-    """Build the controller and the episode set for `config`, then the env."""
+def make_env(config: EnvConfig | None = None, render_mode: str | None = None, *, episodes: EpisodeSet | None = None,
+             scene_cache: dict | None = None, **overrides) -> ObjectNavEnv:
+    """Build the controller and the episode set for `config`, then the env. `episodes` and
+    `scene_cache` let envs of one process share the episode set and the built scenes."""
     if config is None:
         config = env_config(**overrides)
     elif overrides:
         config = replace(config, **overrides)
-    episodes = episode_set_for(config)
+    episodes = episodes if episodes is not None else episode_set_for(config)
     kwargs = config.controller_kwargs()
     if config.sim == "embedded":
-        kwargs.update(seed=config.seed, dataset_dir=config.dataset_dir)
+        kwargs.update(seed=config.seed, dataset_dir=config.dataset_dir, scene_cache=scene_cache)
     controller = make_controller(config.sim, episodes.episodes[0].scene, **kwargs)
     return ObjectNavEnv(config, controller, episodes, render_mode=render_mode)
 

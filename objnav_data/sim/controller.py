@@ -119,7 +119,9 @@ class EmbeddedController:
     """A deterministic, CPU-only ObjectNav simulator speaking AI2-THOR's controller API."""
 
     def __init__(self, scene: "str | Scene | None" = None, *, seed: int = 0, dataset_dir: str | Path | None = None,
-                 **initialize: object) -> None:
+                 scene_cache: dict | None = None, **initialize: object) -> None:
+        """`scene_cache`: a dict shared by controllers of one process (and thread), so each scene is
+        built, and its goal and distance fields computed, once for all of them."""
         known = {f.name for f in fields(ControllerOptions)}
         unknown = sorted(set(initialize) - known)
         _check(not unknown, f"unknown initialize key(s) {unknown}; known: {', '.join(sorted(known))}")
@@ -141,7 +143,7 @@ class EmbeddedController:
         self.rng = np.random.default_rng(seed)
         self._tan_h = math.tan(math.radians(horizontal_fov(self.fov, self.width, self.height)) / 2)
         self._tan_v = math.tan(math.radians(self.fov) / 2)
-        self._scenes: dict[str, LoadedScene] = {}
+        self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
         self._visible = np.zeros(0, bool)
         self._frame_key, self._frame = None, (None, None)  # the last rendered pose and its frames
         self.last_event: Event | None = None
@@ -170,10 +172,12 @@ class EmbeddedController:
                              "or a RoboTHOR FloorPlan_* name with dataset_dir")
 
     def _load(self, name: "str | Scene") -> LoadedScene:
+        key = (name.name if isinstance(name, Scene) else name, self.width, self.height, self.fov, self.render_depth,
+               str(self.dataset_dir))
         if isinstance(name, Scene):  # a scene built in code (tests, custom layouts)
             scene = name
-        elif name in self._scenes:
-            return self._scenes[name]
+        elif key in self._scenes:
+            return self._scenes[key]
         else:
             scene = self._build_scene(name)
         nav = build_navigation(scene)
@@ -182,7 +186,7 @@ class EmbeddedController:
                    "position": _xyz(*o.position), "rotation": _xyz(0, 0, 0)} for o in scene.objects]
         loaded = LoadedScene(scene, nav, Renderer(scene, self.width, self.height, self.fov, self.render_depth),
                              scene_visibility(scene, centres, self._tan_h, self._tan_v), centres, static, {}, {})
-        self._scenes[scene.name] = loaded
+        self._scenes[key] = loaded
         return loaded
 
     @property
@@ -220,7 +224,7 @@ class EmbeddedController:
         self.rng = np.random.default_rng(seed)
 
     def stop(self) -> None:
-        self._scenes.clear()
+        self._scenes = {}  # drop this controller's hold; a shared cache stays with the others
 
     def __enter__(self) -> "EmbeddedController":
         return self

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import re
 import zlib
-from collections import deque
+from functools import lru_cache
 
+import numba
 import numpy as np
 
 from objnav_data.errors import ObjnavError
@@ -83,22 +84,37 @@ def _split_rooms(rng: np.random.Generator, rect, walls: list, doors: list, depth
 
 def _connected(free: np.ndarray) -> bool:
     """Every free cell reachable from the first one (4-connected)."""
-    cells = np.argwhere(free)
-    if len(cells) == 0:
-        return False
-    seen = np.zeros_like(free)
-    q = deque([tuple(cells[0])])
-    seen[tuple(cells[0])] = True
-    count = 1
+    return _flood_connected(np.ascontiguousarray(free, dtype=np.bool_))
+
+
+@numba.njit(cache=True)
+def _flood_connected(free):
     nz, nx = free.shape
-    while q:
-        i, j = q.popleft()
+    total = 0
+    start = -1
+    for i in range(nz):
+        for j in range(nx):
+            if free[i, j]:
+                total += 1
+                if start < 0:
+                    start = i * nx + j
+    if total == 0:
+        return False
+    seen = np.zeros((nz, nx), np.bool_)
+    stack = np.empty(total, np.int64)
+    stack[0] = start
+    seen[start // nx, start % nx] = True
+    top, count = 1, 1
+    while top > 0:
+        top -= 1
+        i, j = stack[top] // nx, stack[top] % nx
         for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
             if 0 <= a < nz and 0 <= b < nx and free[a, b] and not seen[a, b]:
                 seen[a, b] = True
                 count += 1
-                q.append((a, b))
-    return count == len(cells)
+                stack[top] = a * nx + b
+                top += 1
+    return count == total
 
 
 def _place_furniture(rng, top, material, room_rect, kind, mat_index, keep_free) -> tuple | None:
@@ -136,8 +152,10 @@ def _place_furniture(rng, top, material, room_rect, kind, mat_index, keep_free) 
     return None
 
 
+@lru_cache(maxsize=128)
 def generate_scene(name: str) -> Scene:
-    """The apartment called `name` (see `parse_name`); deterministic."""
+    """The apartment called `name` (see `parse_name`); deterministic, so made once per process
+    (memoised: the scene is read-only to its users)."""
     family, k = parse_name(name)
     seed = zlib.crc32(f"objnav-procedural-{family}-{k}".encode())
     for attempt in range(50):

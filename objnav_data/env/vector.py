@@ -1,0 +1,136 @@
+"""Many ObjectNav envs as one gymnasium vector env.
+
+- `in_process` (the embedded simulator's default): `BatchedVectorEnv`, N envs of this process
+  stepped by one call, sharing one episode set and one scene cache (each scene built, and its
+  goal and distance fields computed, once for all N); observations are written into one
+  preallocated (N, H, W, 3) array, reused by the next step (copy what you keep).
+- `processes`: gymnasium's `AsyncVectorEnv`, one process per env, each with its own episode set
+  (seeded per worker) and scenes: for AI2-THOR, whose Unity process per env needs it.
+
+Both use autoreset mode SAME_STEP: an env that ends is reset within the same `step`, the new
+episode's first observation is returned, the ending one's is in `infos["final_obs"]` and its
+info in `infos["final_info"]` (with gymnasium's `_key` masks). Env k is seeded
+`config.seed + 1000 k`, as the process workers are. `BatchedVectorEnv` batches infos itself:
+gymnasium's generic `SyncVectorEnv` spent 18% of a step there (`bench/vector_speed.py`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector.utils import batch_space
+
+from objnav_data.env.config import EnvConfig
+from objnav_data.env.objectnav_env import EnvFactory, ObjectNavEnv, episode_set_for, make_env
+
+MODES = ("in_process", "processes")
+
+
+def batch_infos(infos: list[dict | None]) -> dict:
+    """Per-env info dicts (None: no info for that env) as gymnasium's vector info: per key an
+    array over envs (numbers as numbers, anything else as objects) and a `_key` mask."""
+    n = len(infos)
+    keys: dict[str, None] = {}
+    for info in infos:
+        if info:
+            keys.update(dict.fromkeys(info))
+    out: dict = {}
+    for key in keys:
+        values = [info.get(key) if info else None for info in infos]
+        mask = np.array([bool(info) and key in info for info in infos])
+        given = [v for v, m in zip(values, mask) if m]
+        if all(isinstance(v, dict) for v in given):
+            out[key] = batch_infos([v if m else None for v, m in zip(values, mask)])
+        elif all(type(v) in (bool, int, float) for v in given) and len({type(v) for v in given}) == 1:
+            arr = np.zeros(n, dtype=type(given[0]))
+            arr[mask] = given
+            out[key] = arr
+        else:
+            arr = np.empty(n, dtype=object)
+            for i in np.flatnonzero(mask):
+                arr[i] = values[i]
+            out[key] = arr
+        out[f"_{key}"] = mask
+    return out
+
+
+class BatchedVectorEnv(gym.vector.VectorEnv):
+    """N ObjectNav envs of this process behind one `step(actions)` (autoreset SAME_STEP)."""
+
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+
+    def __init__(self, envs: list[ObjectNavEnv]) -> None:
+        self.envs = envs
+        self.num_envs = len(envs)
+        self.single_observation_space = envs[0].observation_space
+        self.single_action_space = envs[0].action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._obs = {k: np.zeros((self.num_envs,) + s.shape, s.dtype)
+                     for k, s in self.single_observation_space.spaces.items()}
+        self._rewards = np.zeros(self.num_envs)
+        self._terminated = np.zeros(self.num_envs, bool)
+        self._truncated = np.zeros(self.num_envs, bool)
+
+    def _put(self, i: int, obs: dict) -> None:
+        for k, v in obs.items():
+            self._obs[k][i] = v
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        seeds = seed if isinstance(seed, (list, tuple)) else [None if seed is None else seed + i
+                                                              for i in range(self.num_envs)]
+        infos = []
+        for i, env in enumerate(self.envs):
+            obs, info = env.reset(seed=seeds[i], options=options)
+            self._put(i, obs)
+            infos.append(info)
+        return self._obs, batch_infos(infos)
+
+    def step(self, actions):
+        infos, finals = [], []
+        final_obs = None
+        for i, env in enumerate(self.envs):
+            obs, r, term, trunc, info = env.step(actions[i])
+            self._rewards[i], self._terminated[i], self._truncated[i] = r, term, trunc
+            if term or trunc:
+                if final_obs is None:
+                    final_obs = np.empty(self.num_envs, dtype=object)
+                final_obs[i] = {k: np.array(v) for k, v in obs.items()}
+                finals.append(info)
+                obs, info = env.reset()
+            else:
+                finals.append(None)
+            self._put(i, obs)
+            infos.append(info)
+        out = batch_infos(infos)
+        if final_obs is not None:
+            out["final_obs"], out["_final_obs"] = final_obs, np.array([f is not None for f in finals])
+            out["final_info"], out["_final_info"] = batch_infos(finals), out["_final_obs"]
+        return self._obs, self._rewards.copy(), self._terminated.copy(), self._truncated.copy(), out
+
+    # exact save and restore: the attribute interface AsyncVectorEnv offers
+    def get_attr(self, name: str) -> tuple:
+        return tuple(getattr(env, name) for env in self.envs)
+
+    def set_attr(self, name: str, values) -> None:
+        for env, value in zip(self.envs, values):
+            setattr(env, name, value)
+
+    def close_extras(self, **kwargs) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def make_vector_env(config: EnvConfig, n: int, mode: str = "in_process") -> gym.vector.VectorEnv:
+    """`n` envs of `config` as one vector env, in this process or one process each."""
+    if mode == "processes":
+        return gym.vector.AsyncVectorEnv([EnvFactory(config, worker=k) for k in range(n)],
+                                         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    if mode != "in_process":
+        raise ValueError(f"vector mode must be one of {MODES}, got {mode!r}")
+    episodes = episode_set_for(config)
+    scenes: dict = {}
+    return BatchedVectorEnv([make_env(replace(config, seed=config.seed + 1000 * k), episodes=episodes,
+                                      scene_cache=scenes) for k in range(n)])
