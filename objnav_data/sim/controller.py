@@ -37,13 +37,29 @@ class SimulatorError(ObjnavError, ValueError):
     """A bad controller argument or an unknown scene."""
 
 
-@dataclass
 class Event:
-    """What one action returns, as `ai2thor.server.Event` names it."""
+    """What one action returns, as `ai2thor.server.Event` names it. The frames are rendered when
+    first read: most events of a reset (the scene's Initialize, a reachability query) are never
+    looked at, and their frames cost nothing."""
 
-    metadata: dict
-    frame: np.ndarray
-    depth_frame: np.ndarray | None = None
+    def __init__(self, metadata: dict, frame: np.ndarray | None = None, depth_frame: np.ndarray | None = None,
+                 render=None) -> None:
+        self.metadata = metadata
+        self._frames = None if render is not None else (frame, depth_frame)
+        self._render = render
+
+    def _get(self) -> tuple:
+        if self._frames is None:
+            self._frames, self._render = self._render(), None
+        return self._frames
+
+    @property
+    def frame(self) -> np.ndarray:
+        return self._get()[0]
+
+    @property
+    def depth_frame(self) -> np.ndarray | None:
+        return self._get()[1]
 
     @property
     def cv2img(self) -> np.ndarray:
@@ -411,15 +427,7 @@ class EmbeddedController:
     def _emit(self, action: object, ok: bool, error: str, ret: object) -> Event:
         cur = self._cur
         s = cur.scene
-        key = (id(cur.renderer), self.x, self.z, self.yaw, self.horizon)
-        if key == self._frame_key:  # the pose did not change (a failed action): the same frames
-            rgb, depth = self._frame
-        else:  # read-only, as AI2-THOR's frames are, so an unchanged pose can hand out the same arrays
-            rgb, depth = cur.renderer.render(self.x, self.z, AGENT_HEIGHT, self.yaw, self.horizon)
-            rgb.flags.writeable = False
-            if depth is not None:
-                depth.flags.writeable = False
-            self._frame_key, self._frame = key, (rgb, depth)
+        pose = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
         cur.visibility.visible(self.x, AGENT_HEIGHT, self.z, math.radians(self.yaw), math.radians(self.horizon),
                                self.visibility_distance, self._visible)
         d = _distances(cur.centres, self.x, AGENT_HEIGHT, self.z).tolist()
@@ -439,8 +447,20 @@ class EmbeddedController:
             "screenHeight": self.height,
             "fov": self.fov,
         }
-        self.last_event = Event(metadata, rgb, depth)
+        self.last_event = Event(metadata, render=lambda: self._frames_at(*pose))
         return self.last_event
+
+    def _frames_at(self, renderer: Renderer, x: float, z: float, yaw: float, horizon: float) -> tuple:
+        """(rgb, depth) at a pose, read-only as AI2-THOR's frames are, so an unchanged pose (a failed
+        action) hands out the same arrays again."""
+        key = (id(renderer), x, z, yaw, horizon)
+        if key != self._frame_key:
+            rgb, depth = renderer.render(x, z, AGENT_HEIGHT, yaw, horizon)
+            rgb.flags.writeable = False
+            if depth is not None:
+                depth.flags.writeable = False
+            self._frame_key, self._frame = key, (rgb, depth)
+        return self._frame
 
 
 @numba.njit(cache=True)
