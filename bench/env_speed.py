@@ -1,9 +1,12 @@
 """ObjectNavEnv's per-step overhead over the raw embedded controller (target: under 10%).
 
-Both replay the same random actions from the same start pose and noise seed (so the same
-frames) at 224x224 in one process, best of two; the env adds episode
-bookkeeping, visit counts, geodesic distance, rewards and info.
-Run: .venv/bin/python bench/env_speed.py [--steps 3000] [--reward explore-till-seen-count]
+Both replay the same actions from the same start poses and noise seeds (so the same frames), in
+one process, best of two, and read every frame (the controller renders a frame when it is read).
+Two regimes: one long episode of moves and turns (no resets), and short episodes that end at a
+Stop (p = 1/6 per step, a uniform random policy's rate) so resets are included; the raw side then
+teleports to each next episode's start as the env's reset does. The env adds episode bookkeeping,
+visit counts, geodesic distance, rewards, the typed records and the info dict.
+Run: .venv/bin/python bench/env_speed.py [--steps 3000] [--size 64] [--reward explore-till-seen-count]
 """
 
 from __future__ import annotations
@@ -13,43 +16,64 @@ import time
 
 import numpy as np
 
-from objnav_data.env import ACTIONS_6, make_env
+from objnav_data.env import make_env
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--size", type=int, default=224)
+    ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--reward", default="explore-till-seen-count")
     args = ap.parse_args()
     env = make_env(split="val", procedural_scenes=2, episodes_per_scene=12, width=args.size, height=args.size,
-                   reward=args.reward, max_steps=10**9)
-    rng = np.random.default_rng(0)
-    actions = [int(a) for a in rng.integers(0, 5, args.steps)]  # no Stop: one long episode, no resets
-    names = [ACTIONS_6[a] for a in actions]
+                   reward=args.reward, max_steps=100_000)
     controller = env.controller
+    rng = np.random.default_rng(0)
+    for regime, stop_p in (("no resets", 0.0), ("resets included", 1 / 6)):
+        actions = [5 if rng.random() < stop_p else int(rng.integers(0, 5)) for _ in range(args.steps)]
+        episodes = [int(k) for k in rng.integers(0, len(env.episodes), args.steps)]
 
-    def run_raw() -> float:
-        _, info = env.reset(seed=0)  # the same episode, start pose and noise seed as run_env
-        controller.set_noise_seed(info["noise_seed"])
-        t0 = time.perf_counter()
-        for n in names:
-            controller.step(action=n)
-        return time.perf_counter() - t0
+        def run_env() -> float:
+            k = 0
+            t0 = time.perf_counter()
+            env.reset(options={"episode_index": episodes[0], "noise_seed": 0})
+            for a in actions:
+                _, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    k += 1
+                    env.reset(options={"episode_index": episodes[k], "noise_seed": k})
+            return time.perf_counter() - t0
 
-    def run_env() -> float:
-        env.reset(seed=0)
-        t0 = time.perf_counter()
-        for a in actions:
-            env.step(a)
-        return time.perf_counter() - t0
+        def start(k: int) -> None:  # what the env's reset asks of the controller
+            ep = env.episodes.episodes[episodes[k]]
+            if controller.last_event.metadata["sceneName"] != ep.scene:
+                controller.reset(ep.scene)
+            controller.set_noise_seed(k)
+            x, y, z = ep.initial_position
+            controller.step(action="TeleportFull", position={"x": x, "y": y, "z": z},
+                            rotation={"x": 0.0, "y": ep.initial_orientation, "z": 0.0},
+                            horizon=ep.initial_horizon, standing=True).frame
 
-    run_env()  # warm-up: compiled kernels, camera tables, distance fields
-    raw = min(run_raw() for _ in range(2))
-    wrapped = min(run_env() for _ in range(2))
-    print(f"{args.steps} random steps at {args.size}x{args.size}, reward {args.reward}")
-    print(f"raw controller: {args.steps / raw:,.0f} steps/s   env: {args.steps / wrapped:,.0f} steps/s   "
-          f"overhead {100 * (wrapped / raw - 1):.1f}% (target < 10%)")
+        names = ["MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop"]
+
+        def run_raw() -> float:
+            k = 0
+            t0 = time.perf_counter()
+            start(0)
+            for a in actions:
+                if a == 5:  # Stop moves nothing; the episode ends and the next one starts
+                    k += 1
+                    start(k)
+                else:
+                    controller.step(action=names[a]).frame
+            return time.perf_counter() - t0
+
+        run_env()  # warm-up: compiled kernels, camera tables, distance fields
+        raw = min(run_raw() for _ in range(2))
+        wrapped = min(run_env() for _ in range(2))
+        print(f"{args.steps} steps at {args.size}x{args.size}, reward {args.reward}, {regime}: raw controller "
+              f"{args.steps / raw:,.0f} steps/s, env {args.steps / wrapped:,.0f} steps/s, overhead "
+              f"{100 * (wrapped / raw - 1):.1f}% (target < 10%)")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,11 @@
 """Training throughput on this machine: end-to-end env steps/s of live PPO on the CPU default
 config (collect + learn, 4 epochs), collection alone, learner samples/s, a profile in ms per
 1,024 env steps, the time to the first update; then Stable-Baselines3's PPO (`MultiInputPolicy`,
-the same envs, rollout, minibatches and epochs) as the yardstick, in the same run; then replay
-PPO and BC on the recording of the live run.
+feed-forward) and sb3-contrib's RecurrentPPO (LSTM) on the same envs, rollout, minibatches and
+epochs as the yardsticks, in the same run; then replay PPO and BC on a recording of a live run.
 
 Run: .venv/bin/python bench/train_speed.py [--updates 30] [--envs 32] [--rollout 32] [--no-sb3]
-SB3 is installed into the venv on demand (`pip install stable-baselines3`), for this bench only.
+SB3 and sb3-contrib are installed into the venv on demand (pip), for this bench only.
 Prints figures; asserts nothing.
 """
 
@@ -49,13 +49,20 @@ def live(cfg: TrainConfig) -> dict:
             "profile": {label: med[key] * per for label, key in PROFILE}, "result": result}
 
 
-def sb3(cfg: TrainConfig, updates: int) -> float | None:
-    """SB3 PPO's end-to-end env steps/s on the same envs (shared scenes, as ours) and batch sizes."""
-    if importlib.util.find_spec("stable_baselines3") is None:
-        print("installing stable-baselines3 for the yardstick (this bench only) ...", flush=True)
-        if subprocess.run([sys.executable, "-m", "pip", "install", "-q", "stable-baselines3"]).returncode:
-            print("  could not install stable-baselines3; yardstick skipped")
-            return None
+def _have(module: str, package: str) -> bool:
+    if importlib.util.find_spec(module) is None:
+        print(f"installing {package} for the yardstick (this bench only) ...", flush=True)
+        if subprocess.run([sys.executable, "-m", "pip", "install", "-q", package]).returncode:
+            print(f"  could not install {package}; yardstick skipped")
+            return False
+    return True
+
+
+def sb3(cfg: TrainConfig, updates: int, recurrent: bool = False) -> float | None:
+    """SB3 PPO's (or sb3-contrib RecurrentPPO's, LSTM) end-to-end env steps/s on the same envs
+    (shared scenes, as ours) and batch sizes."""
+    if not _have("stable_baselines3", "stable-baselines3") or (recurrent and not _have("sb3_contrib", "sb3-contrib")):
+        return None
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -68,7 +75,13 @@ def sb3(cfg: TrainConfig, updates: int) -> float | None:
     venv = DummyVecEnv([lambda k=k: make_env(replace(cfg.env, seed=cfg.seed + 1000 * k), episodes=episodes,
                                              scene_cache=scenes) for k in range(cfg.workers)])
     n = cfg.workers * cfg.rollout
-    model = PPO("MultiInputPolicy", venv, n_steps=cfg.rollout, batch_size=n // cfg.ppo.num_minibatches,
+    if recurrent:
+        from sb3_contrib import RecurrentPPO as PPO  # noqa: N814  (the same constructor)
+
+        policy = "MultiInputLstmPolicy"
+    else:
+        policy = "MultiInputPolicy"
+    model = PPO(policy, venv, n_steps=cfg.rollout, batch_size=n // cfg.ppo.num_minibatches,
                 n_epochs=cfg.ppo.epochs, learning_rate=cfg.ppo.lr, seed=cfg.seed, verbose=0, device="cpu")
 
     class Stamps(BaseCallback):
@@ -86,7 +99,8 @@ def sb3(cfg: TrainConfig, updates: int) -> float | None:
     model.learn(total_timesteps=n * updates, callback=stamps)
     params = sum(p.numel() for p in model.policy.parameters())
     rate = n * (len(stamps.t) - 3) / (stamps.t[-1] - stamps.t[2])
-    print(f"SB3 PPO (MultiInputPolicy, {params:,} parameters, DummyVecEnv of {cfg.workers} envs): "
+    print(f"{'sb3-contrib RecurrentPPO' if recurrent else 'SB3 PPO'} ({policy}, {params:,} parameters, "
+          f"DummyVecEnv of {cfg.workers} envs): "
           f"{rate:,.0f} env steps/s end to end (updates 3-{len(stamps.t)})")
     venv.close()
     return rate
@@ -118,6 +132,9 @@ def main() -> None:
             rate = sb3(cfg, args.updates)
             if rate:
                 print(f"  objnav-train / SB3 PPO: {r['end_to_end'] / rate:.2f}x")
+            rate = sb3(cfg, max(args.updates // 3, 5), recurrent=True)
+            if rate:
+                print(f"  objnav-train / sb3-contrib RecurrentPPO: {r['end_to_end'] / rate:.2f}x")
         rec_cfg = replace(cfg, out=f"{tmp}/rec-run", record=f"{tmp}/rec", steps=cfg.batch * 4)
         train(rec_cfg, log=lambda *_: None)
         for objective in ("ppo", "bc"):

@@ -1,5 +1,8 @@
 """A run's logs: one row per update (`metrics.parquet`), validation points (`val.parquet`), and
-the progress line. Files are replaced atomically, so a kill never leaves half a table."""
+the progress line. Files are replaced atomically, so a kill never leaves half a table. The
+metrics table is rewritten at most every `write_every_s` seconds and at every checkpoint (`flush`):
+rows after the last checkpoint are dropped by `--resume` anyway, and rewriting a growing table
+every update cost more than the update's bookkeeping."""
 
 from __future__ import annotations
 
@@ -23,8 +26,9 @@ def _write(rows: list[dict], path: Path) -> None:
 
 
 class RunLog:
-    def __init__(self, run: Path, n_updates: int, log=print) -> None:
-        self.run, self.n_updates, self.log = run, n_updates, log
+    def __init__(self, run: Path, n_updates: int, log=print, write_every_s: float = 10.0) -> None:
+        self.run, self.n_updates, self.log, self.write_every_s = run, n_updates, log, write_every_s
+        self._written = 0.0
         self.rows: list[dict] = []
         self.val_rows: list[dict] = []
         self.episodes: list[dict] = []  # finished training episodes (live), for the progress line
@@ -44,7 +48,13 @@ class RunLog:
 
     def add(self, row: dict) -> None:
         self.rows.append(row)
+        if time.perf_counter() - self._written >= self.write_every_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write every row so far (before a checkpoint, so the two agree)."""
         _write(self.rows, self.run / "metrics.parquet")
+        self._written = time.perf_counter()
 
     def add_validation(self, row: dict) -> None:
         self.val_rows.append(row)

@@ -165,7 +165,10 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
             if (cfg.val_every and counters["update"] % cfg.val_every == 0) or last:
                 validate()
             if counters["update"] % cfg.checkpoint_every == 0 or last or counters["update"] == until_update:
+                runlog.flush()
                 checkpoint.save(run / "checkpoints" / "latest.pt", state(sampler.state_dict()))
     finally:
         sampler.close()
+        if runlog.rows:
+            runlog.flush()
     return {"updates": counters["update"], "env_steps": counters["env_steps"], "rows": runlog.rows, "config": cfg}
