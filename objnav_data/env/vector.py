@@ -10,8 +10,10 @@
 Both use autoreset mode SAME_STEP: an env that ends is reset within the same `step`, the new
 episode's first observation is returned, the ending one's is in `infos["final_obs"]` and its
 info in `infos["final_info"]` (with gymnasium's `_key` masks). Env k is seeded
-`config.seed + 1000 k`, as the process workers are. `BatchedVectorEnv` batches infos itself:
-gymnasium's generic `SyncVectorEnv` spent 18% of a step there (`bench/vector_speed.py`).
+`config.seed + 1000 k`, as the process workers are. `BatchedVectorEnv` batches infos itself
+instead of being gymnasium's `SyncVectorEnv` over the same envs: `bench/vector_speed.py`, six
+interleaved rounds of 8,192 random-policy steps with 32 envs at 64x64, median 5,046 against 4,437
+env steps/s, faster in 5 rounds of 6 and level in one.
 """
 
 from __future__ import annotations
