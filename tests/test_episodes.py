@@ -2,6 +2,7 @@ import gzip
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -126,3 +127,14 @@ def test_console_script_exit_status(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_default_dataset_dir_finds_the_shared_copy_beside_the_repository(monkeypatch):
+    from objnav_data.dataset.episodes import default_dataset_dir
+
+    repo = Path(__file__).resolve().parents[1]
+    shared = repo.parent / "shared" / "robothor-2021" / "dataset"
+    if not (shared / "val" / "episodes").is_dir() or (repo / "data" / "robothor-2021" / "val").is_dir():
+        pytest.skip("no ../shared copy of the episodes beside this checkout (or a fetched one in data/)")
+    monkeypatch.delenv("OBJNAV_ROBOTHOR_DIR", raising=False)
+    assert default_dataset_dir() == shared

@@ -25,8 +25,8 @@ from objnav_data.errors import DatasetError
 from objnav_data.dataset.task import SPLITS_WITHOUT_PATHS, TARGET_TYPES
 
 _TARGETS = frozenset(TARGET_TYPES)
-_SHARED_COPY = Path(__file__).resolve().parents[1].parent / "shared" / "robothor-2021" / "dataset"
-_FETCHED_COPY = Path(__file__).resolve().parents[1] / "data" / "robothor-2021"
+_SHARED_COPY = Path(__file__).resolve().parents[2].parent / "shared" / "robothor-2021" / "dataset"
+_FETCHED_COPY = Path(__file__).resolve().parents[2] / "data" / "robothor-2021"
 
 
 @dataclass(frozen=True, slots=True)
