@@ -73,7 +73,7 @@ def main() -> None:
         wrapped = min(run_env() for _ in range(2))
         print(f"{args.steps} steps at {args.size}x{args.size}, reward {args.reward}, {regime}: raw controller "
               f"{args.steps / raw:,.0f} steps/s, env {args.steps / wrapped:,.0f} steps/s, overhead "
-              f"{100 * (wrapped / raw - 1):.1f}% (target < 10%)")
+              f"{100 * (wrapped / raw - 1):.1f}% (target < 10%), {1e6 * (wrapped - raw) / args.steps:.1f} us a step")
 
 
 if __name__ == "__main__":

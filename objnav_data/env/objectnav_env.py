@@ -55,6 +55,8 @@ class ObjectNavEnv(gym.Env):
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Discrete(config.n_actions)
         self._grids: dict[str, VisitGrid] = {}
+        self._target_idx: list[int] | None = None  # where the target's objects are in metadata["objects"]
+        self._n_objects = 0
         self._order_pos = 0
         self._event = None
         self.episode = None  # the dataset Episode in progress
@@ -108,6 +110,7 @@ class ObjectNavEnv(gym.Env):
         self.grid = self._grid()
         self._event = self.controller.last_event  # a reachability query is an event too, at the same pose
         self._start_objects = self._event.metadata["objects"]
+        self._target_idx = None
         self.intrinsic_inputs = None
         self.counts = np.zeros(self.grid.n_grid, np.int32)
         self.observed = np.zeros(self.grid.n_grid, bool) if self.config.reward.needs_explored_area else None
@@ -135,7 +138,13 @@ class ObjectNavEnv(gym.Env):
     def target_visible(self) -> bool:
         """Whether an object of the episode's target type is visible now (what Stop is judged on)."""
         target = self.episode.object_type
-        return any(o["visible"] and o["objectType"] == target for o in self._event.metadata["objects"])
+        objects = self._event.metadata["objects"]
+        idx = self._target_idx
+        if idx is None or len(objects) != self._n_objects or any(objects[i]["objectType"] != target for i in idx):
+            # (re)find the target's objects: the list of a scene keeps its order, so once per episode
+            idx = self._target_idx = [i for i, o in enumerate(objects) if o["objectType"] == target]
+            self._n_objects = len(objects)
+        return any(objects[i]["visible"] for i in idx)
 
     def _geodesic(self) -> float | None:
         if self.config.sim == "embedded" or self.config.reward.needs_geodesic:
@@ -251,6 +260,7 @@ class ObjectNavEnv(gym.Env):
         self.grid = self._grid()
         self._event = self.controller.set_state(st["controller"])  # the query moved nothing; re-emit the view
         self._start_objects = self._event.metadata["objects"]
+        self._target_idx = None
         self.counts = st["counts"].copy()
         self.observed = None if st["observed"] is None else st["observed"].copy()
 

@@ -36,10 +36,11 @@ class EpisodeStart:
     config: EnvConfig
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class StepRecord:
     """The state an observation was taken in: after reset (step 0) or after the step-th action.
-    `reward_breakdown` is what the action that led here earned (zeros at reset)."""
+    `reward_breakdown` is what the action that led here earned (zeros at reset). Read-only by
+    convention (not frozen: a frozen dataclass's constructor costs 2 us more on every env step)."""
 
     step: int
     position: tuple[float, float, float]
