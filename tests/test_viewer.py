@@ -157,6 +157,39 @@ def test_native_viewer_screenshot_at_a_step(recordings, tmp_path):
     shutil.copy(out, Path(os.environ.get("OBJNAV_SCREENSHOTS", tmp_path)) / "native_viewer.png")
 
 
+def test_viewer_opens_on_the_step_timeline_at_the_last_step(recordings, tmp_path):
+    """Opened with nothing set, the viewer shows `step` (not wall time), at the episode's last step."""
+    _needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
+           "a Vulkan driver (Debian mesa-vulkan-drivers)")
+    import rerun as rr
+
+    from objnav_data.recording.reader import Recording, read_episode
+    from viewers.episode_rerun import blueprint
+
+    rec = Recording(recordings / "expert")
+    first = rec.directory / sorted(rec.index.column("file").to_pylist())[0]
+    panel = blueprint(read_episode(first, frames=False)).time_panel
+    assert (panel.timeline, panel.play_state) == ("step", "following")
+    rrd = tmp_path / "one.rrd"
+    assert view_main([str(first), "--save", str(rrd)]) == 0
+    last = len(read_episode(first, frames=False).steps["step"]) - 1
+    os.environ.setdefault("WGPU_BACKEND", "vulkan")
+    viewer = rr.experimental.ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
+                                                 executable_path=rerun_cli())
+    try:
+        viewer.open(str(rrd))
+        deadline = time.time() + 30
+        state = viewer.get_state()
+        while time.time() < deadline and not (state.recordings and state.recordings[0].current_time == last):
+            time.sleep(0.25)
+            state = viewer.get_state()
+    finally:
+        viewer.quit()
+    recording = state.recordings[0]
+    assert recording.current_timeline == "step" and recording.current_time == last
+    assert {t.name: t.end for t in recording.timelines}["step"] == last
+
+
 def test_web_viewer_screenshot_in_chromium(recordings, tmp_path):
     _needs(shutil.which("chromium") is not None, "Debian chromium")
     _needs((WEB / "node_modules" / "playwright-core").is_dir() and shutil.which("node") is not None,

@@ -67,7 +67,7 @@ def blueprint(ep: RecordedEpisode) -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
-        rrb.TimePanel(state="expanded"),
+        rrb.TimePanel(state="expanded", timeline="step", play_state="following"),  # opens at the last step
         collapse_panels=True,
     )
 
