@@ -1,4 +1,3 @@
-import numpy as np
 
 from objnav_data.cli.main import main
 

@@ -1,6 +1,5 @@
 """The three agents: output shapes, the recurrent state across resets, weights handling."""
 
-import numpy as np
 import pytest
 import torch
 

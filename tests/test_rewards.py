@@ -1,6 +1,5 @@
 """Reward schemes against the spec formulas, on hand-built step sequences."""
 
-import math
 
 import pytest
 

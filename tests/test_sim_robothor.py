@@ -4,7 +4,7 @@ import pytest
 
 from objnav_data.cli.main import main
 from objnav_data.dataset.episodes import load_file
-from objnav_data.sim import EmbeddedController, SimulatorError
+from objnav_data.sim import EmbeddedController
 from objnav_data.sim.robothor_check import check_scene
 
 

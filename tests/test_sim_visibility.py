@@ -1,6 +1,5 @@
 """Visibility as AI2-THOR defines it: frustum, distance from the agent's axis, occlusion."""
 
-import pytest
 
 from objnav_data.sim import EmbeddedController
 from objnav_data.sim.scene import AGENT_HEIGHT

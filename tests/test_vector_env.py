@@ -2,7 +2,6 @@
 and the same episodes as its envs stepped one by one; exact resume of training on it."""
 
 import numpy as np
-import pytest
 import torch
 
 from objnav_data.env import EnvConfig, make_env

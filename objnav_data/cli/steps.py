@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import pyarrow as pa
 
 from objnav_data.dataset.episodes import save_parquet

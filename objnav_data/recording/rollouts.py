@@ -7,7 +7,6 @@ recording.json, and prints progress (episodes, steps/s) while they run.
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import platform
 import subprocess
@@ -142,7 +141,7 @@ def record(config: RecordConfig, progress=None) -> dict:
     env_cfg = config.env_config()
     n_available = len(episode_set_for(env_cfg))
     plan = list(enumerate(_plan(n_available, config.episodes, config.seed)))
-    writer = RecordingWriter(config.out, config.recorder_options(), meta=_meta(config, env_cfg))
+    RecordingWriter(config.out, config.recorder_options(), meta=_meta(config, env_cfg))  # the directory, recording.json
     t0 = time.perf_counter()
     progress = progress or _progress_printer(len(plan))
     if config.workers == 1:
