@@ -76,6 +76,38 @@ def test_save_rrd_verified_and_queryable(recordings, tmp_path, capsys):
         assert c["/plots/reward/total:Scalars:scalars"] == frames - 1  # one reward per action
 
 
+def test_compare_two_policies_on_one_dataset_episode(recordings, tmp_path, capsys):
+    import rerun as rr
+
+    expert, random = (sorted((recordings / p / "episodes").glob("*.mcap")) for p in ("expert", "random"))
+    assert expert[0].name == random[0].name != random[1].name  # the same plan: the same dataset episodes
+    out = tmp_path / "compare.rrd"
+    assert view_main([str(expert[0]), str(random[0]), "--compare", "--save", str(out),
+                      "--png", str(tmp_path / "compare.png")]) == 0
+    verify = subprocess.run([rerun_cli(), "rrd", "verify", str(out)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr
+    with rr.server.Server(datasets={"cmp": [str(out)]}) as server:
+        dataset = server.client().get_dataset("cmp")
+        assert len(dataset.segment_ids()) == 1  # one recording holds both agents
+        names = {c.name for c in dataset.schema().component_columns()}
+        table = dataset.reader(index="step").to_arrow_table()
+    for agent in ("expert", "random"):
+        for column in (f"/world/map/agents/{agent}/trajectory:LineStrips3D:strips", f"/camera/{agent}/rgb:Image:buffer",
+                       f"/plots/reward/{agent}:Scalars:scalars", f"/plots/return/{agent}:Scalars:scalars"):
+            assert column in names, column
+    from objnav_data.recording.reader import read_episode
+
+    for agent, path in (("expert", expert[0]), ("random", random[0])):
+        frames = table.num_rows - table.column(f"/camera/{agent}/rgb:Image:buffer").null_count
+        assert frames == len(read_episode(path, frames=False).steps["step"])  # every step of each, on `step`
+    assert (tmp_path / "compare.png").stat().st_size > 10_000
+    capsys.readouterr()
+    assert view_main([str(expert[0]), str(random[1]), "--compare", "--save", str(tmp_path / "x.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert "--compare shows one dataset episode" in err and len(err.strip().splitlines()) == 1
+    assert view_main([str(expert[0]), "--compare", "--save", str(tmp_path / "y.rrd")]) == 2
+
+
 def test_png_expert_and_random_side_by_side(recordings, tmp_path):
     out = tmp_path / "fig.png"
     expert = sorted((recordings / "expert" / "episodes").glob("*.mcap"))[0]

@@ -1,7 +1,8 @@
-"""`objnav-view PATH... [--save OUT.rrd] [--serve-web] [--png OUT.png] [--episode ID]`.
+"""`objnav-view PATH... [--save OUT.rrd] [--serve-web] [--png OUT.png] [--episode ID] [--compare]`.
 
 PATH is an episode MCAP, several, or a recording directory (then `--episode` or the reader's
-filters). Episodes are decoded and logged one at a time, each its own Rerun recording.
+filters). Episodes are decoded and logged one at a time, each its own Rerun recording; with
+`--compare`, the given episodes (one dataset episode run by several agents) share one recording.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{f}", help=f"with a recording directory: only this {f}")
     p.add_argument("--success", choices=["true", "false"], help="with a recording directory")
     p.add_argument("--limit", type=int, default=None, help="at most this many episodes")
+    p.add_argument("--compare", action="store_true",
+                   help="one dataset episode run by several agents: one map, frames side by side, shared plots")
     return p
 
 
@@ -57,13 +60,22 @@ def episode_paths(args: argparse.Namespace) -> list[Path]:
     return files[: args.limit] if args.limit else files
 
 
-def _streams(files: list[Path]):
+def _streams(files: list[Path], compare: bool = False):
+    """(stream, blueprint, log) per Rerun recording: one per episode, or one comparison of them all."""
+    if compare:
+        from viewers.compare_rerun import agent_names, comparison_stream, compare_blueprint, log_comparison
+
+        episodes = [read_episode(f) for f in files]
+        names = agent_names(episodes)
+        stream = comparison_stream(episodes, names)
+        yield stream, compare_blueprint(episodes, names), lambda: log_comparison(episodes, names, stream)
+        return
     from viewers.episode_rerun import blueprint, episode_stream, log_episode
 
     for f in files:  # one episode in memory at a time
         ep = read_episode(f)
         stream = episode_stream(ep)
-        yield ep, stream, blueprint(ep), log_episode
+        yield stream, blueprint(ep), lambda ep=ep, stream=stream: log_episode(ep, stream)
 
 
 def rerun_cli() -> str:
@@ -75,15 +87,16 @@ def rerun_cli() -> str:
     return found
 
 
-def save_rrd(files: list[Path], out: Path) -> Path:
-    """All episodes into one .rrd, one recording each (written apart, then `rerun rrd merge`)."""
+def save_rrd(files: list[Path], out: Path, compare: bool = False) -> Path:
+    """All episodes into one .rrd, one recording each (written apart, then `rerun rrd merge`), or
+    one comparison recording of them all."""
     out.parent.mkdir(parents=True, exist_ok=True)
     parts = []
     try:
-        for k, (ep, stream, bp, log_episode) in enumerate(_streams(files)):
+        for k, (stream, bp, log) in enumerate(_streams(files, compare)):
             part = out.with_name(f".{out.name}.{k}.rrd")
             stream.save(part, default_blueprint=bp)
-            log_episode(ep, stream)
+            log()
             stream.flush()
             stream.disconnect()
             parts.append(part)
@@ -106,6 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         files = episode_paths(args)
+        if args.compare:
+            from viewers.compare_rerun import check_comparable
+
+            check_comparable([read_episode(f, frames=False) for f in files])
         if args.png:
             from viewers.episode_png import save_figure
 
@@ -113,20 +130,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {save_figure(episodes, args.png)} ({len(episodes)} episodes)")
         if args.save:
             t0 = time.perf_counter()
-            save_rrd(files, args.save)
+            save_rrd(files, args.save, args.compare)
             print(f"wrote {args.save} ({len(files)} episodes, {time.perf_counter() - t0:.1f} s); "
                   f"open it with: rerun {args.save}")
         elif args.serve_web:
             import rerun as rr
 
             url = None
-            for ep, stream, bp, log_episode in _streams(files):
+            for stream, bp, log in _streams(files, args.compare):
                 if url is None:  # one data server; every episode is its own recording on it
                     url = stream.serve_grpc(grpc_port=args.grpc_port, default_blueprint=bp)
                     rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
                 else:
                     stream.connect_grpc(url, default_blueprint=bp)
-                log_episode(ep, stream)
+                log()
                 stream.flush()
             print(f"serving {len(files)} episodes: http://127.0.0.1:{args.web_port}/?url={url}  (Ctrl-C to stop)",
                   flush=True)
@@ -135,9 +152,9 @@ def main(argv: list[str] | None = None) -> int:
         elif not args.png:
             if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
                 raise ObjnavError("no display for the native viewer: use --save OUT.rrd, --serve-web or --png OUT.png")
-            for ep, stream, bp, log_episode in _streams(files):
+            for stream, bp, log in _streams(files, args.compare):
                 stream.spawn(default_blueprint=bp)
-                log_episode(ep, stream)
+                log()
     except ObjnavError as exc:
         print(f"objnav-view: error: {exc}", file=sys.stderr)
         return 2

@@ -30,6 +30,7 @@ def analyse_robothor(dataset_dir: Path, out: Path) -> list[Path]:
 
 def record_and_view(out: Path) -> list[Path]:
     from viewers.cli import save_rrd
+    from viewers.compare_rerun import check_comparable
     from viewers.episode_png import save_figure
 
     from objnav_data.env import EnvConfig
@@ -37,7 +38,7 @@ def record_and_view(out: Path) -> list[Path]:
     from objnav_data.recording.rollouts import RecordConfig, record
 
     written = []
-    for policy, n in (("expert", 4), ("random", 2)):
+    for policy, n in (("expert", 4), ("random", 4)):  # the same seed and count: the same dataset episodes
         config = RecordConfig(out=str(out / f"recording-{policy}"), policy=policy, episodes=n, seed=1,
                               env=EnvConfig(split="val", procedural_scenes=2, width=224, height=224))
         s = record(config)
@@ -51,6 +52,9 @@ def record_and_view(out: Path) -> list[Path]:
     episodes = [read_episode(f, frames=False) for f in files]
     written.append(save_figure(episodes[:4], out / "trajectories_expert.png"))
     written.append(save_figure([episodes[0], episodes[4]], out / "trajectories_expert_vs_random.png"))
+    pair = [files[0], files[4]]  # one dataset episode, run by both policies
+    check_comparable([episodes[0], episodes[4]])
+    written.append(save_rrd(pair, out / "comparison_expert_vs_random.rrd", compare=True))
     return written
 
 
@@ -80,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"all outputs are under {args.out.resolve()}")
     print(f"open the episodes: .venv/bin/rerun {args.out / 'episodes.rrd'}   (or, without a display: "
           f".venv/bin/objnav-view {args.out / 'recording-expert'} --serve-web, then the printed URL)")
+    print(f"compare expert and random on one episode: .venv/bin/rerun {args.out / 'comparison_expert_vs_random.rrd'}")
     return 0
 
 

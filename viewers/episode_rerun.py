@@ -39,13 +39,17 @@ def visit_colours(counts: np.ndarray) -> np.ndarray:
     return lut[level]
 
 
-def blueprint(ep: RecordedEpisode) -> rrb.Blueprint:
-    meta = ep.metadata
+def top_down_eye(meta: dict) -> rrb.EyeControls3D:
+    """A camera above the middle of the episode's floor grid, looking down, z up on the screen."""
     _, _, (ox, oz), cell, (rows, cols) = _grid_layout(meta)
     cx, cz = ox + cell * (cols - 1) / 2, oz + cell * (rows - 1) / 2
     height = 1.25 * max(rows, cols) * cell
-    top_down = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[-cx, height, cz - 1e-3],
-                                 look_target=[-cx, 0.0, cz], eye_up=[0.0, 0.0, 1.0])  # -cx: /world/map mirrors x
+    return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[-cx, height, cz - 1e-3],
+                             look_target=[-cx, 0.0, cz], eye_up=[0.0, 0.0, 1.0])  # -cx: /world/map mirrors x
+
+
+def blueprint(ep: RecordedEpisode) -> rrb.Blueprint:
+    top_down = top_down_eye(ep.metadata)
     breakdown = ["reward/total", "reward/slack", "reward/success", "reward/geodesic", "reward/explore",
                  "reward/goal_seen", "reward/intrinsic"]
     return rrb.Blueprint(
@@ -89,12 +93,9 @@ def episode_text(ep: RecordedEpisode) -> str:
     return "\n".join(lines)
 
 
-def log_episode(ep: RecordedEpisode, stream: rr.RecordingStream) -> None:
-    """Everything of one episode into `stream` (its own recording)."""
-    meta, steps = ep.metadata, ep.steps
-    n = len(steps["step"])
-    cells, ij, (ox, oz), cell, (rows, cols) = _grid_layout(meta)
-    log = stream.log
+def log_static_map(meta: dict, log) -> tuple[np.ndarray, list[float]]:
+    """The episode's map, once: floor cells, shortest path, start, target objects; (cell centres, box size)."""
+    _, ij, (ox, oz), cell, _ = _grid_layout(meta)
     log("/world", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
     # AI2-THOR (Unity) is left-handed and Rerun renders right-handed: mirror x once, above the data,
     # so the map reads as AI2-THOR's top view (x to the right, z up) with the data in AI2-THOR units
@@ -114,6 +115,15 @@ def log_episode(ep: RecordedEpisode, stream: rr.RecordingStream) -> None:
         log("/world/map/targets", rr.Points3D([[t["position"]["x"], t["position"]["y"], t["position"]["z"]] for t in targets],
                                           colors=[GOLD] * len(targets), radii=[0.1] * len(targets),
                                           labels=[t["object_type"] for t in targets]), static=True)
+    return centres, flat
+
+
+def log_episode(ep: RecordedEpisode, stream: rr.RecordingStream) -> None:
+    """Everything of one episode into `stream` (its own recording)."""
+    meta, steps = ep.metadata, ep.steps
+    n = len(steps["step"])
+    log = stream.log
+    centres, flat = log_static_map(meta, log)
     log("/episode", rr.TextDocument(episode_text(ep), media_type=rr.MediaType.MARKDOWN), static=True)
     if n == 0:
         return
