@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from objnav_data.cli.record import main as record_main
@@ -106,6 +107,47 @@ def test_compare_two_policies_on_one_dataset_episode(recordings, tmp_path, capsy
     err = capsys.readouterr().err
     assert "--compare shows one dataset episode" in err and len(err.strip().splitlines()) == 1
     assert view_main([str(expert[0]), "--compare", "--save", str(tmp_path / "y.rrd")]) == 2
+
+
+def test_overview_of_a_40_episode_recording(tmp_path, capsys):
+    import rerun as rr
+
+    from objnav_data.recording.reader import Recording
+    from viewers.overview import binned, overview
+
+    rec = tmp_path / "forty"
+    assert record_main(["--out", str(rec), "--episodes", "40", "--size", "32", "--num-scenes", "2", "--seed", "2",
+                        "--max-steps", "60", "--policy", "expert"]) == 0
+    o = overview(rec)
+    index = Recording(rec).index.to_pylist()
+    assert len(o.rows) == 40 and o.success.mean() == np.mean([r["success"] for r in index])
+    assert sum(n for _, _, n in o.by_target.values()) == 40 == sum(n for _, _, n in o.by_difficulty.values())
+    for target, (success, spl, n) in o.by_target.items():
+        mine = [r for r in index if r["target"] == target]
+        assert n == len(mine) and success == np.mean([r["success"] for r in mine])
+    centres, means = binned(o, o.success)  # each bin's mean against the episodes that fall in it
+    edges = o.bins
+    for b, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        inside = [r["success"] for r in index if lo <= r["shortest_path_length"] < hi or
+                  (b == len(edges) - 2 and r["shortest_path_length"] >= hi)]
+        assert (np.isnan(means[b]) and not inside) or means[b] == pytest.approx(np.mean(inside))
+    png, rrd = tmp_path / "overview.png", tmp_path / "overview.rrd"
+    assert view_main([str(rec), "--overview", "--png", str(png), "--save", str(rrd)]) == 0
+    assert png.stat().st_size > 30_000
+    verify = subprocess.run([rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr
+    with rr.server.Server(datasets={"ov": [str(rrd)]}) as server:
+        dataset = server.client().get_dataset("ov")
+        names = {c.name for c in dataset.schema().component_columns()}
+        table = dataset.reader(index="episode").to_arrow_table()
+    for column in ("/distance/success/episodes:Scalars:scalars", "/distance/spl/binned:Scalars:scalars",
+                   "/bars/target_success:BarChart:values", "/bars/lengths:BarChart:values",
+                   "/episodes/success:Scalars:scalars", "/episodes/episode:TextLog:text"):
+        assert column in names, column
+    assert table.num_rows - table.column("/episodes/success:Scalars:scalars").null_count == 40  # the table
+    capsys.readouterr()
+    assert view_main([str(rec), str(rec), "--overview", "--save", str(tmp_path / "x.rrd")]) == 2
+    assert "--overview takes one recording directory" in capsys.readouterr().err
 
 
 def test_png_expert_and_random_side_by_side(recordings, tmp_path):

@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{f}", help=f"with a recording directory: only this {f}")
     p.add_argument("--success", choices=["true", "false"], help="with a recording directory")
     p.add_argument("--limit", type=int, default=None, help="at most this many episodes")
+    p.add_argument("--overview", action="store_true",
+                   help="a recording directory at a glance: success and SPL against start distance, per target and "
+                        "difficulty, episode lengths, the table of episodes")
     p.add_argument("--compare", action="store_true",
                    help="one dataset episode run by several agents: one map, frames side by side, shared plots")
     return p
@@ -60,8 +63,15 @@ def episode_paths(args: argparse.Namespace) -> list[Path]:
     return files[: args.limit] if args.limit else files
 
 
-def _streams(files: list[Path], compare: bool = False):
-    """(stream, blueprint, log) per Rerun recording: one per episode, or one comparison of them all."""
+def _streams(files: list[Path], compare: bool = False, summary=None):
+    """(stream, blueprint, log) per Rerun recording: one per episode, one comparison of them all, or
+    the overview `summary` of a recording."""
+    if summary is not None:
+        from viewers.overview import log_overview, overview_blueprint, overview_stream
+
+        stream = overview_stream(summary)
+        yield stream, overview_blueprint(), lambda: log_overview(summary, stream)
+        return
     if compare:
         from viewers.compare_rerun import agent_names, comparison_stream, compare_blueprint, log_comparison
 
@@ -87,13 +97,13 @@ def rerun_cli() -> str:
     return found
 
 
-def save_rrd(files: list[Path], out: Path, compare: bool = False) -> Path:
+def save_rrd(files: list[Path], out: Path, compare: bool = False, summary=None) -> Path:
     """All episodes into one .rrd, one recording each (written apart, then `rerun rrd merge`), or
     one comparison recording of them all."""
     out.parent.mkdir(parents=True, exist_ok=True)
     parts = []
     try:
-        for k, (stream, bp, log) in enumerate(_streams(files, compare)):
+        for k, (stream, bp, log) in enumerate(_streams(files, compare, summary)):
             part = out.with_name(f".{out.name}.{k}.rrd")
             stream.save(part, default_blueprint=bp)
             log()
@@ -118,26 +128,37 @@ def save_rrd(files: list[Path], out: Path, compare: bool = False) -> Path:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        files = episode_paths(args)
+        summary = None
+        if args.overview:
+            from viewers.overview import overview, save_overview_png
+
+            if len(args.paths) != 1 or not args.paths[0].is_dir() or args.compare:
+                raise ObjnavError("--overview takes one recording directory (and not --compare)")
+            summary = overview(args.paths[0])
+            files = []
+            if args.png:
+                print(f"wrote {save_overview_png(summary, args.png)} ({len(summary.rows)} episodes)")
+        else:
+            files = episode_paths(args)
         if args.compare:
             from viewers.compare_rerun import check_comparable
 
             check_comparable([read_episode(f, frames=False) for f in files])
-        if args.png:
+        if args.png and summary is None:
             from viewers.episode_png import save_figure
 
             episodes = [read_episode(f, frames=False) for f in files]
             print(f"wrote {save_figure(episodes, args.png)} ({len(episodes)} episodes)")
         if args.save:
             t0 = time.perf_counter()
-            save_rrd(files, args.save, args.compare)
-            print(f"wrote {args.save} ({len(files)} episodes, {time.perf_counter() - t0:.1f} s); "
+            save_rrd(files, args.save, args.compare, summary)
+            print(f"wrote {args.save} ({len(summary.rows) if summary else len(files)} episodes, {time.perf_counter() - t0:.1f} s); "
                   f"open it with: rerun {args.save}")
         elif args.serve_web:
             import rerun as rr
 
             url = None
-            for stream, bp, log in _streams(files, args.compare):
+            for stream, bp, log in _streams(files, args.compare, summary):
                 if url is None:  # one data server; every episode is its own recording on it
                     url = stream.serve_grpc(grpc_port=args.grpc_port, default_blueprint=bp)
                     rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
@@ -152,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         elif not args.png:
             if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
                 raise ObjnavError("no display for the native viewer: use --save OUT.rrd, --serve-web or --png OUT.png")
-            for stream, bp, log in _streams(files, args.compare):
+            for stream, bp, log in _streams(files, args.compare, summary):
                 stream.spawn(default_blueprint=bp)
                 log()
     except ObjnavError as exc:

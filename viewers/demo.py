@@ -31,6 +31,7 @@ def analyse_robothor(dataset_dir: Path, out: Path) -> list[Path]:
 def record_and_view(out: Path) -> list[Path]:
     from viewers.cli import save_rrd
     from viewers.compare_rerun import check_comparable
+    from viewers.overview import overview, save_overview_png
     from viewers.episode_png import save_figure
 
     from objnav_data.env import EnvConfig
@@ -55,6 +56,9 @@ def record_and_view(out: Path) -> list[Path]:
     pair = [files[0], files[4]]  # one dataset episode, run by both policies
     check_comparable([episodes[0], episodes[4]])
     written.append(save_rrd(pair, out / "comparison_expert_vs_random.rrd", compare=True))
+    summary = overview(written[0])  # the expert recording at a glance
+    written.append(save_overview_png(summary, out / "overview_expert.png"))
+    written.append(save_rrd([], out / "overview_expert.rrd", summary=summary))
     return written
 
 
@@ -85,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"open the episodes: .venv/bin/rerun {args.out / 'episodes.rrd'}   (or, without a display: "
           f".venv/bin/objnav-view {args.out / 'recording-expert'} --serve-web, then the printed URL)")
     print(f"compare expert and random on one episode: .venv/bin/rerun {args.out / 'comparison_expert_vs_random.rrd'}")
+    print(f"the expert recording at a glance: .venv/bin/rerun {args.out / 'overview_expert.rrd'} "
+          f"(or {args.out / 'overview_expert.png'})")
     return 0
 
 
