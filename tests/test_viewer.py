@@ -194,16 +194,64 @@ def test_not_a_recording_is_one_line_exit_2(tmp_path, capsys):
     assert view_main([str(tmp_path / "missing.mcap"), "--png", str(tmp_path / "x.png")]) == 2
 
 
-def _check_screenshot(path: Path) -> None:
+def _pixels(path: Path) -> np.ndarray:
     import matplotlib.image
 
-    img = (matplotlib.image.imread(path)[..., :3] * 255).astype(int)
+    return (matplotlib.image.imread(path)[..., :3] * 255).astype(int)
+
+
+def _near(img: np.ndarray, rgb: tuple, tol: int = 25) -> int:
+    return int(np.all(np.abs(img - np.array(rgb)) < tol, axis=-1).sum())
+
+
+def _region(img: np.ndarray, top: float, bottom: float, left: float, right: float) -> np.ndarray:
+    h, w = img.shape[:2]
+    return img[int(top * h):int(bottom * h), int(left * w):int(right * w)]
+
+
+def _frames_drawn(img: np.ndarray) -> bool:
+    """A first-person frame (top of the right column, left of where the viewer's notices pop up) is
+    drawn, not a dark empty view."""
+    return _region(img, 0.06, 0.45, 0.61, 0.82).std() > 20
+
+
+def _check_screenshot(path: Path) -> None:
+    img = _pixels(path)
     assert img.std() > 20, "blank screenshot"
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
     grey = (abs(r - g) < 12) & (abs(g - b) < 12) & (r > 110) & (r < 235)
     assert grey.sum() > 5_000, "no floor grid in the screenshot"
     orange = (r > 180) & (g > 70) & (g < 170) & (b < 90)
     assert orange.sum() > 30, "no shortest path in the screenshot"
+
+
+def _loaded_screenshot(rrd: Path, out: Path, timeline: str, ready=lambda img: True):
+    """Open `rrd` in the native viewer with nothing set, wait until it has loaded (no source loading,
+    the cursor at the end of `timeline`, and `ready(pixels)` of a screenshot), save that screenshot;
+    the viewer's state then."""
+    _needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
+           "a Vulkan driver (Debian mesa-vulkan-drivers)")
+    import rerun as rr
+
+    os.environ.setdefault("WGPU_BACKEND", "vulkan")
+    viewer = rr.experimental.ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
+                                                 executable_path=rerun_cli())
+    try:
+        viewer.open(str(rrd))
+        deadline = time.time() + 60
+        while True:
+            state = viewer.get_state()
+            rec = state.recordings[0] if state.recordings else None
+            end = {t.name: t.end for t in rec.timelines}.get(timeline) if rec else None
+            if rec is not None and not state.loading and end is not None and rec.current_time == end:
+                viewer.save_screenshot(str(out))
+                if ready(_pixels(out)) or time.time() > deadline:
+                    return state
+            elif time.time() > deadline:
+                raise AssertionError(f"the viewer did not load {rrd} in 60 s: {state}")
+            time.sleep(0.25)
+    finally:
+        viewer.quit()
 
 
 def test_native_viewer_screenshot_at_a_step(recordings, tmp_path):
@@ -231,13 +279,10 @@ def test_native_viewer_screenshot_at_a_step(recordings, tmp_path):
 
 
 def test_viewer_opens_on_the_step_timeline_at_the_last_step(recordings, tmp_path):
-    """Opened with nothing set, the viewer shows `step` (not wall time), at the episode's last step."""
-    _needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
-           "a Vulkan driver (Debian mesa-vulkan-drivers)")
-    import rerun as rr
-
+    """Opened with nothing set, the viewer shows `step` (not wall time), at the episode's last step,
+    with the map, the blue trajectory, the frame and the plots drawn."""
     from objnav_data.recording.reader import Recording, read_episode
-    from viewers.episode_rerun import blueprint
+    from viewers.episode_rerun import BLUE, blueprint
 
     rec = Recording(recordings / "expert")
     first = rec.directory / sorted(rec.index.column("file").to_pylist())[0]
@@ -246,21 +291,42 @@ def test_viewer_opens_on_the_step_timeline_at_the_last_step(recordings, tmp_path
     rrd = tmp_path / "one.rrd"
     assert view_main([str(first), "--save", str(rrd)]) == 0
     last = len(read_episode(first, frames=False).steps["step"]) - 1
-    os.environ.setdefault("WGPU_BACKEND", "vulkan")
-    viewer = rr.experimental.ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
-                                                 executable_path=rerun_cli())
-    try:
-        viewer.open(str(rrd))
-        deadline = time.time() + 30
-        state = viewer.get_state()
-        while time.time() < deadline and not (state.recordings and state.recordings[0].current_time == last):
-            time.sleep(0.25)
-            state = viewer.get_state()
-    finally:
-        viewer.quit()
+    out = tmp_path / "opened.png"
+    state = _loaded_screenshot(rrd, out, "step", ready=lambda img: _near(img, BLUE) > 100 and _frames_drawn(img))
     recording = state.recordings[0]
     assert recording.current_timeline == "step" and recording.current_time == last
-    assert {t.name: t.end for t in recording.timelines}["step"] == last
+    _check_screenshot(out)
+    assert _near(_pixels(out), BLUE) > 100, "no blue trajectory in the screenshot"
+    assert _frames_drawn(_pixels(out)), "no first-person frame in the screenshot"
+    shutil.copy(out, Path(os.environ.get("OBJNAV_SCREENSHOTS", tmp_path)) / "native_viewer_opened.png")
+
+
+def test_compare_and_overview_in_the_native_viewer(recordings, tmp_path):
+    """The comparison opens on `step` at its end with both agents' trajectories in their colours; the
+    overview opens with its plots and table drawn."""
+    from viewers.compare_rerun import AGENT_COLOURS
+
+    expert, random = (sorted((recordings / p / "episodes").glob("*.mcap"))[0] for p in ("expert", "random"))
+    rrd = tmp_path / "compare.rrd"
+    assert view_main([str(expert), str(random), "--compare", "--save", str(rrd)]) == 0
+    out = tmp_path / "compare.png"
+    both = lambda img: (_near(img, AGENT_COLOURS[0]) > 100 and _near(img, AGENT_COLOURS[1]) > 30  # noqa: E731
+                        and _frames_drawn(img)
+                        and _near(_region(img, 0.6, 0.77, 0.0, 0.6), AGENT_COLOURS[0]) > 20)  # the reward plot
+    state = _loaded_screenshot(rrd, out, "step", ready=both)
+    assert state.recordings[0].current_timeline == "step"
+    assert both(_pixels(out)), "the two agents' trajectories and their frames are not all drawn"
+    assert {v.name for v in state.views} >= {"expert: first-person RGB", "random: first-person RGB", "return so far"}
+    ov = tmp_path / "overview.rrd"
+    assert view_main([str(recordings / "expert"), "--overview", "--save", str(ov)]) == 0
+    shot = tmp_path / "overview.png"
+    bars = lambda img: _region(img, 0.38, 0.62, 0.0, 0.75).std() > 20  # noqa: E731  (the bar charts drawn)
+    state = _loaded_screenshot(ov, shot, "start_distance_cm", ready=bars)
+    assert state.recordings[0].current_timeline == "start_distance_cm"
+    assert {v.view_class for v in state.views} >= {"TimeSeries", "BarChart", "Dataframe"}
+    assert bars(_pixels(shot)), "the overview's bar charts are not drawn"
+    for name, path in (("native_viewer_compare.png", out), ("native_viewer_overview.png", shot)):
+        shutil.copy(path, Path(os.environ.get("OBJNAV_SCREENSHOTS", tmp_path)) / name)
 
 
 def test_web_viewer_screenshot_in_chromium(recordings, tmp_path):
