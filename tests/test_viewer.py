@@ -109,15 +109,21 @@ def test_compare_two_policies_on_one_dataset_episode(recordings, tmp_path, capsy
     assert view_main([str(expert[0]), "--compare", "--save", str(tmp_path / "y.rrd")]) == 2
 
 
-def test_overview_of_a_40_episode_recording(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def forty(tmp_path_factory) -> Path:
+    rec = tmp_path_factory.mktemp("overview") / "forty"
+    assert record_main(["--out", str(rec), "--episodes", "40", "--size", "32", "--num-scenes", "2", "--seed", "2",
+                        "--max-steps", "60", "--policy", "expert"]) == 0
+    return rec
+
+
+def test_overview_of_a_40_episode_recording(forty, tmp_path, capsys):
     import rerun as rr
 
     from objnav_data.recording.reader import Recording
     from viewers.overview import binned, overview
 
-    rec = tmp_path / "forty"
-    assert record_main(["--out", str(rec), "--episodes", "40", "--size", "32", "--num-scenes", "2", "--seed", "2",
-                        "--max-steps", "60", "--policy", "expert"]) == 0
+    rec = forty
     o = overview(rec)
     index = Recording(rec).index.to_pylist()
     assert len(o.rows) == 40 and o.success.mean() == np.mean([r["success"] for r in index])
@@ -301,7 +307,7 @@ def test_viewer_opens_on_the_step_timeline_at_the_last_step(recordings, tmp_path
     shutil.copy(out, Path(os.environ.get("OBJNAV_SCREENSHOTS", tmp_path)) / "native_viewer_opened.png")
 
 
-def test_compare_and_overview_in_the_native_viewer(recordings, tmp_path):
+def test_compare_and_overview_in_the_native_viewer(recordings, forty, tmp_path):
     """The comparison opens on `step` at its end with both agents' trajectories in their colours; the
     overview opens with its plots and table drawn."""
     from viewers.compare_rerun import AGENT_COLOURS
@@ -318,11 +324,11 @@ def test_compare_and_overview_in_the_native_viewer(recordings, tmp_path):
     assert both(_pixels(out)), "the two agents' trajectories and their frames are not all drawn"
     assert {v.name for v in state.views} >= {"expert: first-person RGB", "random: first-person RGB", "return so far"}
     ov = tmp_path / "overview.rrd"
-    assert view_main([str(recordings / "expert"), "--overview", "--save", str(ov)]) == 0
+    assert view_main([str(forty), "--overview", "--save", str(ov)]) == 0
     shot = tmp_path / "overview.png"
     bars = lambda img: _region(img, 0.38, 0.62, 0.0, 0.75).std() > 20  # noqa: E731  (the bar charts drawn)
-    state = _loaded_screenshot(ov, shot, "start_distance_cm", ready=bars)
-    assert state.recordings[0].current_timeline == "start_distance_cm"
+    state = _loaded_screenshot(ov, shot, "start_distance_mm", ready=bars)
+    assert state.recordings[0].current_timeline == "start_distance_mm"
     assert {v.view_class for v in state.views} >= {"TimeSeries", "BarChart", "Dataframe"}
     assert bars(_pixels(shot)), "the overview's bar charts are not drawn"
     for name, path in (("native_viewer_compare.png", out), ("native_viewer_overview.png", shot)):

@@ -70,7 +70,7 @@ def _streams(files: list[Path], compare: bool = False, summary=None):
         from viewers.overview import log_overview, overview_blueprint, overview_stream
 
         stream = overview_stream(summary)
-        yield stream, overview_blueprint(), lambda: log_overview(summary, stream)
+        yield stream, overview_blueprint(summary), lambda: log_overview(summary, stream)
         return
     if compare:
         from viewers.compare_rerun import agent_names, comparison_stream, compare_blueprint, log_comparison

@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"all outputs are under {args.out.resolve()}")
     print(f"open the episodes: .venv/bin/rerun {args.out / 'episodes.rrd'}   (or, without a display: "
           f".venv/bin/objnav-view {args.out / 'recording-expert'} --serve-web, then the printed URL)")
-    print(f"compare expert and random on one episode: .venv/bin/rerun {args.out / 'comparison_expert_vs_random.rrd'}")
+    print(f"compare expert and random on one episode: .venv/bin/rerun {args.out / 'comparison_expert_vs_random.rrd'} "
+          f"(or {args.out / 'trajectories_expert_vs_random.png'})")
     print(f"the expert recording at a glance: .venv/bin/rerun {args.out / 'overview_expert.rrd'} "
           f"(or {args.out / 'overview_expert.png'})")
     return 0

@@ -1,7 +1,7 @@
 """A whole recording at a glance (`objnav-view DIR --overview`): success and SPL against the start's
 shortest-path distance (one point per episode and the binned mean), success and SPL per target
 type and per difficulty, the episode-length histogram, and a table of the episodes; as a PNG and
-as a Rerun recording (the table in a dataframe view, the plots on a `start_distance_cm` timeline).
+as a Rerun recording (the table in a dataframe view, the plots on a `start_distance_mm` timeline).
 Computed from the recording's index alone: no episode file is decoded.
 """
 
@@ -114,11 +114,21 @@ def save_overview_png(o: Overview, out: str | Path) -> Path:
     return out
 
 
-def overview_blueprint() -> rrb.Blueprint:
+def overview_blueprint(o: Overview) -> rrb.Blueprint:
+    whole = rrb.VisibleTimeRange("start_distance_mm", start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.infinite())  # every episode, wherever the cursor is
+    end = int(np.nanmax(o.distance) * 1000) + len(o.rows) + 100 if np.isfinite(o.distance).any() else 1000
+    axis = rrb.archetypes.TimeAxis(view_range=rrb.components.TimeRange(
+        start=rrb.TimeRangeBoundary.absolute(seq=0), end=rrb.TimeRangeBoundary.absolute(seq=end)))
+
+    def plot(name: str, origin: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(name=name, origin=origin, time_ranges=whole, axis_x=axis,
+                                  axis_y=rrb.ScalarAxis(range=(-0.05, 1.05), zoom_lock=True))
+
     return rrb.Blueprint(
         rrb.Vertical(
-            rrb.Horizontal(rrb.TimeSeriesView(name="success against start distance (cm)", origin="/distance/success"),
-                           rrb.TimeSeriesView(name="SPL against start distance (cm)", origin="/distance/spl")),
+            rrb.Horizontal(plot("success against start distance (mm)", "/distance/success"),
+                           plot("SPL against start distance (mm)", "/distance/spl")),
             rrb.Horizontal(rrb.BarChartView(name="success per target (order in 'targets')", origin="/bars/target_success"),
                            rrb.BarChartView(name="success per difficulty (easy, medium, hard)",
                                             origin="/bars/difficulty_success"),
@@ -128,16 +138,17 @@ def overview_blueprint() -> rrb.Blueprint:
                               query=rrb.archetypes.DataframeQuery(timeline="episode")),
             row_shares=[2, 2, 2],
         ),
-        rrb.TimePanel(state="collapsed", timeline="start_distance_cm", play_state="following"),
+        rrb.TimePanel(state="collapsed", timeline="start_distance_mm", play_state="following"),
         collapse_panels=True,
     )
 
 
 def log_overview(o: Overview, stream: rr.RecordingStream) -> None:
     ok = np.isfinite(o.distance)
-    cm = np.round(o.distance[ok] * 100).astype(np.int64)
-    order = np.argsort(cm, kind="stable")
-    t = [rr.TimeColumn("start_distance_cm", sequence=cm[order])]
+    mm = np.round(o.distance[ok] * 1000).astype(np.int64)
+    order = np.argsort(mm, kind="stable")
+    mm = mm[order] + _tie_offsets(mm[order])  # one episode per time point: Rerun would merge a tie into one
+    t = [rr.TimeColumn("start_distance_mm", sequence=mm)]
     for name, values in (("success", o.success), ("spl", o.spl)):
         stream.log(f"/distance/{name}/episodes", rr.SeriesPoints(names=["episodes"], marker_sizes=[3.0]), static=True)
         stream.send_columns(f"/distance/{name}/episodes", indexes=t, columns=rr.Scalars.columns(scalars=values[ok][order]))
@@ -145,7 +156,7 @@ def log_overview(o: Overview, stream: rr.RecordingStream) -> None:
         keep = np.isfinite(y)
         stream.log(f"/distance/{name}/binned", rr.SeriesLines(names=["binned mean"], colors=[(214, 39, 40)]), static=True)
         stream.send_columns(f"/distance/{name}/binned", indexes=[rr.TimeColumn(
-            "start_distance_cm", sequence=np.round(x[keep] * 100).astype(np.int64))],
+            "start_distance_mm", sequence=np.round(x[keep] * 1000).astype(np.int64))],
             columns=rr.Scalars.columns(scalars=y[keep]))
     stream.log("/bars/target_success", rr.BarChart([v[0] for v in o.by_target.values()]), static=True)
     stream.log("/bars/difficulty_success", rr.BarChart([v[0] for v in o.by_difficulty.values()]), static=True)
@@ -161,6 +172,15 @@ def log_overview(o: Overview, stream: rr.RecordingStream) -> None:
         stream.send_columns(f"/episodes/{key}", indexes=te, columns=rr.Scalars.columns(scalars=values))
     stream.send_columns("/episodes/episode", indexes=te, columns=rr.TextLog.columns(
         text=[f"{r['record_id']} | {r['target']} | {r['difficulty'] or '-'} | {r['ended_by']}" for r in rows]))
+
+
+def _tie_offsets(sorted_mm: np.ndarray) -> np.ndarray:
+    """0, 1, 2, ... millimetres within each run of equal distances (sorted input)."""
+    offsets = np.zeros(len(sorted_mm), np.int64)
+    for k in range(1, len(sorted_mm)):
+        if sorted_mm[k] == sorted_mm[k - 1]:
+            offsets[k] = offsets[k - 1] + 1
+    return offsets
 
 
 def overview_stream(o: Overview) -> rr.RecordingStream:
