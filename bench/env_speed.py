@@ -54,7 +54,7 @@ def main() -> None:
                             rotation={"x": 0.0, "y": ep.initial_orientation, "z": 0.0},
                             horizon=ep.initial_horizon, standing=True).frame
 
-        names = ["MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "Stop"]
+        names = env.action_names
 
         def run_raw() -> float:
             k = 0

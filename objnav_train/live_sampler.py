@@ -13,8 +13,6 @@ import numpy as np
 import torch
 from torch.distributions import Categorical
 
-from objnav_data.env import EnvConfig
-from objnav_data.env.vector import make_vector_env
 
 from .batch import Batch
 from .models import ObjectNavAgent
@@ -25,11 +23,6 @@ from .vector_info import env_info
 
 def obs_to_torch(obs: dict) -> dict:
     return {k: torch.as_tensor(np.asarray(v)) for k, v in obs.items()}
-
-
-def make_envs(env: EnvConfig, n: int, mode: str = "in_process") -> gym.vector.VectorEnv:
-    """`n` envs, env k seeded `env.seed + 1000 k`, reset in the same step (`objnav_data.env.vector`)."""
-    return make_vector_env(env, n, mode)
 
 
 class LiveSampler:
@@ -127,8 +120,8 @@ class LiveSampler:
             rgb[i] = infos["final_obs"][i]["rgb"]
         with torch.inference_mode():
             features = self.agent.features(torch.as_tensor(rgb))
-        inputs = [(env_info(infos["final_info"], i) if done[i] else env_info(infos, i))["intrinsic_inputs"]
-                  for i in range(len(done))]
+        final = infos["final_info"]["record"] if done.any() else None  # StepRecords: objects in any vector env
+        inputs = [(final[i] if done[i] else infos["record"][i]).intrinsic_inputs for i in range(len(done))]
         return self.intrinsic(features, inputs, done)
 
     def close(self) -> None:

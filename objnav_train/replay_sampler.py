@@ -80,6 +80,7 @@ class ReplaySampler:
 
     def collect(self) -> tuple[Batch, dict]:
         """Whole episodes until `replay.batch` steps, packed; (the batch, its stats for the log)."""
+        wait0 = self.stream.wait_s
         seqs = self.stream.take(self.cfg.replay.batch)
         batch = pack(seqs, self.hidden, min_len=self.cfg.ppo.seq_len or 64, inflection=self.coefficient)
         if self.cfg.replay.objective == "ppo" and (batch.logp is None or batch.values is None):
@@ -89,7 +90,8 @@ class ReplaySampler:
                               "or use --objective bc")
         stats = {"episodes": len(seqs), "replay_pass": self.stream.position[0],
                  "behaviour_success": float(np.mean([s.success for s in seqs])),
-                 "padding_fraction": 1.0 - batch.n_steps / batch.mask.numel()}
+                 "padding_fraction": 1.0 - batch.n_steps / batch.mask.numel(),
+                 "wait_s": self.stream.wait_s - wait0}  # the loop turns it into replay_wait_fraction
         return batch, stats
 
     def state_dict(self) -> dict:

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 import yaml
 
+from objnav_data.env.vector import make_vector_env
 from objnav_data.errors import ObjnavError
 from objnav_data.typed_config import to_dict
 
@@ -21,7 +22,7 @@ from . import checkpoint
 from .config import TrainConfig, save_config
 from .evaluate import evaluate_agent
 from .learner import Learner
-from .live_sampler import LiveSampler, make_envs
+from .live_sampler import LiveSampler
 from .metrics import RunLog, episode_means
 from .models import agent_meta, make_agent
 from .replay import replay_files
@@ -117,7 +118,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         recorder = None
         if cfg.record and not resume:
             recorder = TrainingRecorder(cfg.record, {"train_config": to_dict(cfg)})
-        sampler = LiveSampler(make_envs(cfg.env, cfg.workers, cfg.vector), agent, cfg.rollout, cfg.ppo.seq_len, intrinsic,
+        sampler = LiveSampler(make_vector_env(cfg.env, cfg.workers, cfg.vector), agent, cfg.rollout, cfg.ppo.seq_len, intrinsic,
                               recorder)
         seeds = [cfg.seed + k for k in range(cfg.workers)]
         try:
@@ -132,7 +133,6 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         runlog.start(counters["env_steps"])
         while counters["update"] < min(cfg.n_updates, until_update or cfg.n_updates):
             lr = learner.set_lr(counters["update"], cfg.n_updates)
-            wait0 = sampler.stream.wait_s if data is not None else 0.0
             t0 = time.perf_counter()
             batch, collected = sampler.collect()
             t1 = time.perf_counter()
@@ -147,9 +147,10 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
             row = {"update": counters["update"], "env_steps": counters["env_steps"], "lr": lr}
             if data is not None:
                 total_s = time.perf_counter() - t0
+                waited = collected.pop("wait_s")
                 row.update(collected, learner_samples_per_s=batch.n_steps * passes / learn_s,
                            replay_samples_per_s=batch.n_steps / total_s,
-                           replay_wait_fraction=(sampler.stream.wait_s - wait0) / total_s)
+                           replay_wait_fraction=waited / total_s)
             else:
                 runlog.episodes += collected
                 row.update(episode_means(collected), env_steps_per_s=batch.n_steps / (t1 - t0),

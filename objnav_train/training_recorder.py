@@ -9,7 +9,6 @@ import numpy as np
 
 from objnav_data.recording.writer import EpisodeWriter, RecordingWriter
 
-from .vector_info import env_info
 
 
 class TrainingRecorder:
@@ -18,13 +17,13 @@ class TrainingRecorder:
         self.episodes: list[EpisodeWriter] = []
         self.seq = 0
 
-    def _begin(self, obs: dict, i: int, info: dict) -> EpisodeWriter:
-        ep = self.writer.begin(info["episode_start"], _own(obs, i), info["record"], policy="ppo", seq=self.seq)
+    def _begin(self, obs: dict, i: int, infos: dict) -> EpisodeWriter:
+        ep = self.writer.begin(infos["episode_start"][i], _own(obs, i), infos["record"][i], policy="ppo", seq=self.seq)
         self.seq += 1
         return ep
 
     def start(self, obs: dict, infos: dict) -> None:
-        self.episodes = [self._begin(obs, i, env_info(infos, i)) for i in range(len(obs["goal"]))]
+        self.episodes = [self._begin(obs, i, infos) for i in range(len(obs["goal"]))]
 
     def step(self, actions, obs, term, trunc, infos, probs, values, logp, extra=None) -> None:
         for i, ep in enumerate(self.episodes):
@@ -32,12 +31,12 @@ class TrainingRecorder:
             if extra is not None:
                 out.update({k: float(v[i]) for k, v in extra.items()})
             if term[i] or trunc[i]:  # the final observation; the next episode starts in the same step
-                final = env_info(infos["final_info"], i)
-                ep.step(int(actions[i]), infos["final_obs"][i], final["record"], final["episode_end"], out)
+                final = infos["final_info"]
+                ep.step(int(actions[i]), infos["final_obs"][i], final["record"][i], final["episode_end"][i], out)
                 self.writer.finished(ep)
-                self.episodes[i] = self._begin(obs, i, env_info(infos, i))
+                self.episodes[i] = self._begin(obs, i, infos)
             else:
-                ep.step(int(actions[i]), _own(obs, i), env_info(infos, i)["record"], None, out)
+                ep.step(int(actions[i]), _own(obs, i), infos["record"][i], None, out)
 
     def close(self) -> None:
         for ep in self.episodes:

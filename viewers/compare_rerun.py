@@ -6,6 +6,7 @@ plots, all synced on `step`. This is how the study shows what an exploration bon
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +77,7 @@ def comparison_stream(episodes: list[RecordedEpisode], names: list[str]) -> rr.R
 
 def log_comparison(episodes: list[RecordedEpisode], names: list[str], stream: rr.RecordingStream) -> None:
     log_static_map(episodes[0].metadata, stream.log)
-    for ep, name, colour in zip(episodes, names, AGENT_COLOURS * (len(episodes) // len(AGENT_COLOURS) + 1)):
+    for ep, name, colour in zip(episodes, names, itertools.cycle(AGENT_COLOURS)):
         steps = ep.steps
         n = len(steps["step"])
         if n == 0:
