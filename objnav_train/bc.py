@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from objnav_data.recording.reader import read_episode
+from objnav_data.recording.reader import RecordingError, read_episode
 
 
 def inflection_points(actions: np.ndarray) -> np.ndarray:
@@ -28,7 +28,10 @@ def inflection_coefficient(files: tuple[Path, ...], log: Callable[[str], None] |
     """(N / n_I, N, n_I) over the dataset: N steps, n_I inflection points."""
     n = n_i = 0
     for k, path in enumerate(files):
-        ep = read_episode(path, frames=False)
+        try:
+            ep = read_episode(path, frames=False)
+        except RecordingError:  # damaged since indexed: the replay stream skips it too, and says so
+            continue
         a = ep.steps["action"][: ep.n_actions_taken]
         n += len(a)
         n_i += int(np.count_nonzero(inflection_points(a)))

@@ -77,7 +77,7 @@ def replay_files(directories: list[str] | tuple[str, ...]) -> ReplayFiles:
     if not files:
         raise ObjnavError(f"{', '.join(map(str, directories))}: no complete episodes to train from; "
                           "record some with objnav-record or objnav-train --record")
-    meta, _, _ = read_header(files[0])
+    meta, _, _ = read_header(files[0], check=False)
     return ReplayFiles(tuple(files), steps, meta.get("env_config") or {}, tuple(sorted(policies)), skipped)
 
 
@@ -91,6 +91,9 @@ def load_sequence(path: Path, use_features: str | None = None, depth: bool = Fal
     ep = read_episode(path, frames=use_features is None)
     if ep.truncated:
         raise RecordingError(f"{path}: a truncated episode; replay trains on complete ones (objnav-data repair)")
+    if ep.gaps:
+        raise RecordingError(f"{path}: steps {ep.gaps[0][0] + 1}-{ep.gaps[0][1] - 1} were lost to damage; replay "
+                             "trains on whole episodes")
     t = ep.n_actions_taken
     if t < 1 or not (ep.steps["action"][:t] >= 0).all():
         raise RecordingError(f"{path}: no actions recorded")
@@ -126,13 +129,17 @@ class ReplayStream:
     thread (torch releases the GIL while the learner computes), so reading overlaps learning.
 
     `position` is (pass, episodes consumed in it); a stream made with `start=position` continues
-    exactly where the old one stopped (used by resume).
+    exactly where the old one stopped (used by resume). A file that fails to load (damaged since
+    it was indexed) is skipped: its one-line reason goes to `on_skip` once, and training goes on.
     """
 
     def __init__(self, files: tuple[Path, ...], load: Callable[[Path], Sequence], seed: int,
-                 start: tuple[int, int] = (0, 0), prefetch: int = 16) -> None:
+                 start: tuple[int, int] = (0, 0), prefetch: int = 16,
+                 on_skip: Callable[[str], None] | None = None) -> None:
         self.files, self.load, self.seed = files, load, seed
         self.position = start
+        self.on_skip = on_skip
+        self.skipped: dict[int, str] = {}  # file number -> why
         self.wait_s = 0.0
         self._q: queue.Queue = queue.Queue(maxsize=max(prefetch, 1))
         self._stop = threading.Event()
@@ -147,8 +154,13 @@ class ReplayStream:
         try:
             while not self._stop.is_set():
                 order = self.order(p)
+                loaded, whole_pass = 0, k == 0
                 while k < len(order):
-                    item = (p, k, self.load(self.files[order[k]]))
+                    try:
+                        item = (p, k, self.load(self.files[order[k]]))
+                        loaded += 1
+                    except RecordingError as exc:
+                        item = (p, k, (int(order[k]), str(exc)))
                     while not self._stop.is_set():
                         try:
                             self._q.put(item, timeout=0.1)
@@ -158,19 +170,29 @@ class ReplayStream:
                     if self._stop.is_set():
                         return
                     k += 1
+                if not loaded and whole_pass:  # a whole pass and not one episode read
+                    raise ObjnavError("none of the recorded episodes can be read any more (each is damaged: run "
+                                      "objnav-data verify on the recordings)")
                 p, k = p + 1, 0
         except BaseException as exc:  # handed to the consumer, raised there
             self._q.put(exc)
 
     def next(self) -> Sequence:
-        t0 = time.perf_counter()
-        item = self._q.get()
-        self.wait_s += time.perf_counter() - t0
-        if isinstance(item, BaseException):
-            raise item
-        p, k, seq = item
-        self.position = (p, k + 1) if k + 1 < len(self.files) else (p + 1, 0)
-        return seq
+        while True:
+            t0 = time.perf_counter()
+            item = self._q.get()
+            self.wait_s += time.perf_counter() - t0
+            if isinstance(item, BaseException):
+                raise item
+            p, k, seq = item
+            self.position = (p, k + 1) if k + 1 < len(self.files) else (p + 1, 0)
+            if not isinstance(seq, tuple):
+                return seq
+            number, why = seq
+            if number not in self.skipped:
+                self.skipped[number] = why
+                if self.on_skip is not None:
+                    self.on_skip(f"skipped (it no longer reads): {why}")
 
     def take(self, min_steps: int) -> list[Sequence]:
         """Whole sequences until at least `min_steps` steps."""

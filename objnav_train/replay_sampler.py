@@ -76,7 +76,8 @@ class ReplaySampler:
         if cfg.replay.objective == "bc" and cfg.replay.inflection_weighting:
             self.coefficient, n, n_i = inflection_coefficient(data.files, log)
             log(f"inflection weighting: {n_i} of {n} steps are inflections, weight N/n_I = {self.coefficient:.3f}")
-        self.stream = ReplayStream(data.files, load, seed=cfg.seed, start=start, prefetch=cfg.replay.prefetch)
+        self.stream = ReplayStream(data.files, load, seed=cfg.seed, start=start, prefetch=cfg.replay.prefetch,
+                                   on_skip=log)
 
     def collect(self) -> tuple[Batch, dict]:
         """Whole episodes until `replay.batch` steps, packed; (the batch, its stats for the log)."""

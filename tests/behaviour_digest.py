@@ -3,8 +3,9 @@
 `tests/data/behaviour_digests.json` holds the digests the code made before the layout redesign;
 `test_behaviour_digest.py` makes the same recordings and runs again and compares. A recording's
 digest covers every decoded value of every episode (header, each step's scalars, frames, policy
-outputs, visit grids, summary) but not the wall-clock log times; a run's digest covers the final
-parameters bit for bit and every logged loss, but not timings.
+outputs, visit grids, summary) but not the wall-clock log times, nor summary fields added after the
+digests were written while they hold their default (`dropped_steps`, 0 in a whole file); a run's
+digest covers the final parameters bit for bit and every logged loss, but not timings.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import torch
 
+NEWER_SUMMARY_FIELDS = {"dropped_steps": 0}  # added with the integrity work, after the digests
 TIMING_COLUMNS = {"env_steps_per_s", "learner_samples_per_s", "replay_samples_per_s", "replay_wait_fraction"}
 
 
@@ -38,7 +40,9 @@ def recording_digest(directory: Path) -> str:
     for ep in sorted(rec.episodes(), key=lambda e: e.record_id):
         _update(h, ep.record_id)
         _update(h, ep.metadata)
-        _update(h, ep.summary)
+        summary = ep.summary and {k: v for k, v in ep.summary.items()
+                                  if not (k in NEWER_SUMMARY_FIELDS and v == NEWER_SUMMARY_FIELDS[k])}
+        _update(h, summary)
         for name in sorted(ep.steps):
             if name != "log_time_ns":
                 _update(h, name)

@@ -63,6 +63,22 @@ def episode_paths(args: argparse.Namespace) -> list[Path]:
     return files[: args.limit] if args.limit else files
 
 
+def read_episodes(files: list[Path], frames: bool = True) -> list:
+    """The episodes of `files`; with several, one that no longer reads (damaged) is skipped with one
+    line on stderr, so a bad file never hides the others."""
+    return [ep for ep in (_read(f, frames, len(files) > 1) for f in files) if ep is not None]
+
+
+def _read(path: Path, frames: bool, skip: bool):
+    try:
+        return read_episode(path, frames=frames)
+    except RecordingError as exc:
+        if not skip:
+            raise
+        print(f"skipped: {exc}", file=sys.stderr)
+        return None
+
+
 def _streams(files: list[Path], compare: bool = False, summary=None):
     """(stream, blueprint, log) per Rerun recording: one per episode, one comparison of them all, or
     the overview `summary` of a recording."""
@@ -75,7 +91,7 @@ def _streams(files: list[Path], compare: bool = False, summary=None):
     if compare:
         from viewers.compare_rerun import agent_names, comparison_stream, compare_blueprint, log_comparison
 
-        episodes = [read_episode(f) for f in files]
+        episodes = read_episodes(files)
         names = agent_names(episodes)
         stream = comparison_stream(episodes, names)
         yield stream, compare_blueprint(episodes, names), lambda: log_comparison(episodes, names, stream)
@@ -83,7 +99,9 @@ def _streams(files: list[Path], compare: bool = False, summary=None):
     from viewers.episode_rerun import blueprint, episode_stream, log_episode
 
     for f in files:  # one episode in memory at a time
-        ep = read_episode(f)
+        ep = _read(f, True, len(files) > 1)
+        if ep is None:
+            continue
         stream = episode_stream(ep)
         yield stream, blueprint(ep), lambda ep=ep, stream=stream: log_episode(ep, stream)
 
@@ -110,6 +128,8 @@ def save_rrd(files: list[Path], out: Path, compare: bool = False, summary=None) 
             stream.flush()
             stream.disconnect()
             parts.append(part)
+        if not parts:
+            raise RecordingError("none of the episodes reads; run objnav-data verify on the recording")
         if len(parts) == 1:
             os.replace(parts[0], out)
         else:
@@ -143,11 +163,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.compare:
             from viewers.compare_rerun import check_comparable
 
-            check_comparable([read_episode(f, frames=False) for f in files])
+            check_comparable(read_episodes(files, frames=False))
         if args.png and summary is None:
             from viewers.episode_png import save_figure
 
-            episodes = [read_episode(f, frames=False) for f in files]
+            episodes = read_episodes(files, frames=False)
+            if not episodes:
+                raise RecordingError("none of the episodes reads; run objnav-data verify on the recording")
             print(f"wrote {save_figure(episodes, args.png)} ({len(episodes)} episodes)")
         if args.save:
             t0 = time.perf_counter()

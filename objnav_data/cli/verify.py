@@ -1,4 +1,4 @@
-"""`objnav-data verify DIR`: each episode file's state and whether the index is current."""
+"""`objnav-data verify DIR`: each episode file's state (every CRC checked) and whether the index is current."""
 
 from __future__ import annotations
 
@@ -6,11 +6,14 @@ import argparse
 from pathlib import Path
 
 from objnav_data.recording.reader import Recording
-from objnav_data.recording.repair import verify
+from objnav_data.recording.repair import OK_STATES, verify
+
+STATES = ("complete", "repaired", "truncated", "damaged", "corrupt")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("verify", help="report every episode file's state (complete, truncated, corrupt)")
+    p = sub.add_parser("verify", help="check every episode file (CRCs, structure, summary) and the index; exit 0 "
+                                      "only when all are intact and the index matches")
     p.add_argument("directory", type=Path)
     p.set_defaults(run=run)
 
@@ -20,7 +23,10 @@ def run(args: argparse.Namespace) -> int:
     states, index_ok = verify(args.directory)
     for s in states:
         print(f"{s.state:<9} {s.steps:>5} steps  {s.file}" + (f"  ({s.detail})" if s.detail else ""))
-    counts = {k: sum(1 for s in states if s.state == k) for k in ("complete", "truncated", "corrupt")}
-    print(f"{len(states)} files: {counts['complete']} complete, {counts['truncated']} truncated, "
-          f"{counts['corrupt']} corrupt; index {'current' if index_ok else 'STALE: run objnav-data repair or index'}")
-    return 0 if index_ok and not counts["corrupt"] and not any(s.file.endswith(".part") for s in states) else 1
+    counts = {k: sum(1 for s in states if s.state == k) for k in STATES}
+    print(f"{len(states)} files: " + ", ".join(f"{counts[k]} {k}" for k in STATES)
+          + f"; index {'current' if index_ok else 'STALE'}")
+    intact = all(s.state in OK_STATES for s in states) and not any(s.file.endswith(".part") for s in states)
+    if not intact or not index_ok:
+        print("run `objnav-data repair " + str(args.directory) + "` to mend what can be mended")
+    return 0 if intact and index_ok else 1

@@ -4,8 +4,10 @@ Records follow the MCAP spec (mcap.dev/spec). It exists for the recorder's hot p
 `mcap` library's writer copies every payload about six times through its record builders,
 which for 150 kB camera frames costs more than rendering them. Here an uncompressed chunk is
 handed to the kernel as a list of buffers (`os.writev`), so a frame is copied once. Chunks are
-cut only by `flush()`, which also makes them durable against a crash. Files are checked in the
-tests with the `mcap` library's readers and `rerun mcap check`.
+cut only by `flush()`, which also makes them durable against a crash. Every chunk carries the CRC
+of its records and the data section its CRC (read once: the second comes from the first, see
+`crc`), so readers with CRC checks on see any damage. Files are checked in the tests with the
+`mcap` library's readers (CRC validation on) and `rerun mcap info`.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import os
 import struct
 import zlib
 from collections import defaultdict
+
+from objnav_data.recording.crc import crc32_combine
 
 MAGIC = b"\x89MCAP0\r\n"
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
@@ -57,9 +61,14 @@ class McapWriter:
         self._counts: dict[int, int] = defaultdict(int)
         self._start_time = self._end_time = None
         self._n_messages = 0
+        self._data_crc = 0  # CRC-32 of every byte written so far, until the data end
         self._write([MAGIC, _record(OP_HEADER, _str(profile) + _str(library))])
 
-    def _write(self, parts: list) -> None:
+    def _write(self, parts: list, crc: bool = True) -> None:
+        """Write `parts` in order; `crc=False` when the caller has added them to the data CRC itself."""
+        if crc:
+            for p in parts:
+                self._data_crc = zlib.crc32(p, self._data_crc)
         for k in range(0, len(parts), _IOV_MAX):
             group = parts[k:k + _IOV_MAX]
             left = sum(len(p) for p in group)
@@ -105,6 +114,7 @@ class McapWriter:
         uncompressed = self._chunk_size
         if self.compression:
             raw = b"".join(self._chunk_parts)
+            chunk_crc = zlib.crc32(raw)
             if self.compression == "zstd":
                 import zstandard
 
@@ -116,8 +126,11 @@ class McapWriter:
             compressed = len(body[0])
         else:
             body, compressed = self._chunk_parts, uncompressed
+            chunk_crc = 0
+            for p in body:  # each frame byte is read once for both CRCs
+                chunk_crc = zlib.crc32(p, chunk_crc)
         fields = (_U64.pack(self._chunk_start) + _U64.pack(self._chunk_end) + _U64.pack(uncompressed)
-                  + _U32.pack(0) + _str(self.compression) + _U64.pack(compressed))
+                  + _U32.pack(chunk_crc) + _str(self.compression) + _U64.pack(compressed))
         chunk_start = self._offset
         chunk_head = _REC.pack(OP_CHUNK, len(fields) + compressed) + fields
         indexes, offsets = [], {}
@@ -128,7 +141,15 @@ class McapWriter:
             offsets[cid] = pos
             pos += len(rec)
             indexes.append(rec)
-        self._write([chunk_head, *body, *indexes])
+        if self.compression:
+            self._write([chunk_head, *body, *indexes])
+        else:
+            crc = zlib.crc32(chunk_head, self._data_crc)
+            crc = crc32_combine(crc, chunk_crc, uncompressed)
+            for rec in indexes:
+                crc = zlib.crc32(rec, crc)
+            self._data_crc = crc
+            self._write([chunk_head, *body, *indexes], crc=False)
         chunk_length = len(chunk_head) + compressed
         index_map = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in offsets.items())
         self._chunk_indexes.append(_record(OP_CHUNK_INDEX, (
@@ -145,7 +166,7 @@ class McapWriter:
     def finish(self) -> None:
         """Last chunk, data end, summary section (schemas, channels, statistics, chunk indexes), footer."""
         self.flush()
-        self._write([_record(OP_DATA_END, _U32.pack(0))])
+        self._write([_record(OP_DATA_END, _U32.pack(self._data_crc))], crc=False)
         summary_start = self._offset
         counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in sorted(self._counts.items()))
         stats = _record(OP_STATISTICS, (

@@ -1,8 +1,12 @@
 """Read recordings: `Recording(DIR).index`, `.episodes(...)`, `.episode(id)`.
 
-Episode files are scanned in write order (`mcap_scan`, zero-copy), which also yields every
-message of the complete chunks of a truncated file (a `.part` left by a killed recorder); the
-torn tail is dropped. The index comes from the `mcap` library's seeking reader (summary section). A file that is not an objnav episode raises
+Episode files are scanned in write order (`mcap_scan`, zero-copy, every chunk CRC-checked),
+which also yields every message of the complete chunks of a truncated file (a `.part` left by a
+killed recorder); the torn tail is dropped. A damaged file (a CRC or structure that does not check
+out, or a finished `.mcap` cut short) raises `RecordingError` with one line naming the record and
+byte offset; `Recording` skips such files and lists them in `problems`, so one bad file never
+stops the rest. The index comes from the `mcap` library's seeking reader (summary section, its
+CRC and the CRCs of the chunks it reads checked). A file that is not an objnav episode raises
 `RecordingError` with one line.
 """
 
@@ -10,6 +14,7 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -26,7 +31,7 @@ from mcap.reader import make_reader
 from objnav_data.env.visit_grid import visit_counts_per_step
 from objnav_data.recording import schema as rs
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.mcap_scan import NotMcap, raw_image_fields, scan
+from objnav_data.recording.mcap_scan import NotMcap, raw_image_fields, scan, summary_crc_ok
 from objnav_data.recording.schema import BREAKDOWN_FIELDS, index_table
 
 STEP_FIELDS = rs.STEP_SCALARS
@@ -66,6 +71,23 @@ class RecordedEpisode:
     action_probs: np.ndarray | None  # (T, n_actions)
     values: np.ndarray | None  # (T, n_heads)
     visits: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (step, (rows, cols) counts image)
+    integrity: str = "complete"  # of the file: complete | cut (ends early) | damaged (read with salvage=True)
+    problems: list[str] = field(default_factory=list)  # one line per damaged or cut record
+
+    @property
+    def gaps(self) -> list[tuple[int, int]]:
+        """(last step before, first step after) of every run of steps lost to damage."""
+        s = self.steps["step"]
+        jumps = np.flatnonzero(np.diff(s) != 1) if len(s) > 1 else np.zeros(0, np.int64)
+        return [(int(s[k]), int(s[k + 1])) for k in jumps]
+
+    def contiguous_steps(self) -> int:
+        """Steps from t = 0 on with none lost (all of them unless a repair dropped damaged chunks)."""
+        s = self.steps["step"]
+        if not len(s) or s[0] != 0:
+            return 0
+        jumps = np.flatnonzero(np.diff(s) != 1)
+        return int(jumps[0] + 1) if len(jumps) else len(s)
 
     @property
     def truncated(self) -> bool:
@@ -128,19 +150,33 @@ _ENCODINGS = {"rgb8": (np.uint8, 3), "32FC1": (np.dtype("<f4"), 1), "mono16": (n
               "mono8": (np.uint8, 1)}
 
 
-def read_episode(path: str | Path, frames: bool = True) -> RecordedEpisode:
-    """Decode one episode file (complete or truncated); `frames=False` skips the images."""
+def read_episode(path: str | Path, frames: bool = True, salvage: bool = False,
+                 check_crc: bool = True) -> RecordedEpisode:
+    """Decode one episode file; `frames=False` skips the images.
+
+    A truncated `.part` reads as its whole steps. A damaged file, or a finished `.mcap` cut short,
+    raises `RecordingError` naming the first bad record and its byte offset, unless `salvage`: then
+    the intact chunks are returned, with `integrity` and `problems` saying what was lost.
+    """
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
     try:
-        with scan(path) as messages:
-            return _decode(path, messages, frames)
+        with scan(path, check_crc=check_crc) as s:
+            ep = _decode(path, s, frames)
     except NotMcap:
         raise RecordingError(f"{path}: not an MCAP file; check the path or run `objnav-data verify` "
                              "on the recording") from None
     except DecodeError as exc:
         raise RecordingError(f"{path}: a message does not decode ({exc}); the file is corrupt") from None
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    bad = ep.integrity == "damaged" or (ep.integrity == "cut" and not path.name.endswith(".part"))
+    if bad and not salvage:
+        what = "damaged" if ep.integrity == "damaged" else "cut short (a finished file)"
+        raise RecordingError(f"{path}: {what}: {ep.problems[0]}; run `objnav-data repair` on the recording "
+                             "to salvage its intact chunks")
+    return ep
 
 
 def _decode(path: Path, messages, frames: bool) -> RecordedEpisode:
@@ -149,7 +185,12 @@ def _decode(path: Path, messages, frames: bool) -> RecordedEpisode:
     first = True
     for topic, schema, data, log_time in messages:
         if first:
-            if topic != "/objnav/episode" or schema != "objnav.EpisodeStart":
+            if (topic != "/objnav/episode" or schema != "objnav.EpisodeStart") and not messages.problems:
+                for _ in messages:  # damage further on explains it better than "foreign"
+                    pass
+                if messages.state == "damaged":
+                    raise RecordingError(f"{path}: damaged: {messages.problems[0].line()}; run `objnav-data repair`"
+                                         " on the recording to salvage its intact chunks")
                 raise RecordingError(f"{path}: not an objnav episode recording (first channel {topic!r}, "
                                      f"schema {schema!r}); record with objnav-record")
             first = False
@@ -166,8 +207,13 @@ def _decode(path: Path, messages, frames: bool) -> RecordedEpisode:
             start = rs.EpisodeStart.FromString(data)
         elif topic == "/objnav/summary":
             summary = _message_dict(rs.EpisodeSummary.FromString(data))
+    problems = [p.line() for p in messages.problems]
     if start is None:
-        raise RecordingError(f"{path}: no objnav episode header in the readable part of the file")
+        lost = f" ({problems[0]})" if problems else ""
+        raise RecordingError(f"{path}: no objnav episode header in the readable part of the file{lost}")
+    if not start.record_id or not start.episode_id:
+        raise RecordingError(f"{path}: its /objnav/episode header has no record or episode id; not an objnav "
+                             "episode (record with objnav-record)")
     # whole steps only: a step's frame is written before its step record
     n = min(len(steps), len(images))
     steps = steps[:n]
@@ -178,8 +224,7 @@ def _decode(path: Path, messages, frames: bool) -> RecordedEpisode:
             depth_array = _stack([_decode_image("foxglove.RawImage", d) for d in depths[:n]])
     images.clear()
     depths.clear()
-    meta = _message_dict(start)
-    meta["env_config"] = json.loads(meta.pop("env_config_json") or "{}")
+    meta = _header_meta(path, start)
     table = {name: np.array([getattr(s, name) for s in steps]) for name in STEP_FIELDS}
     table["log_time_ns"] = np.array(times[:n], dtype=np.int64)  # wall clock when the step was recorded
     if n == 0:
@@ -190,8 +235,18 @@ def _decode(path: Path, messages, frames: bool) -> RecordedEpisode:
     return RecordedEpisode(
         record_id=meta.get("record_id") or path.name.split(".mcap")[0].lstrip("."), path=path, metadata=meta,
         summary=summary, steps=table, frames=frame_array, depth=depth_array, action_probs=probs, values=values,
-        visits=[(k, v) for k, v in visits if k <= n],
+        visits=[(k, v) for k, v in visits if k <= n], integrity=messages.state, problems=problems,
     )
+
+
+def _header_meta(path: Path, start) -> dict:
+    meta = _message_dict(start)
+    try:
+        meta["env_config"] = json.loads(meta.pop("env_config_json") or "{}")
+    except ValueError:
+        raise RecordingError(f"{path}: the episode header's env_config_json does not parse; the file is "
+                             "damaged (run `objnav-data verify`)") from None
+    return meta
 
 
 def _stack(views: list[np.ndarray]) -> np.ndarray:
@@ -202,12 +257,20 @@ def _stack(views: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def read_header(path: Path) -> tuple[dict, dict | None, int]:
-    """(episode start, summary or None, whole steps) of a file, reading as little as it can."""
+def read_header(path: Path, check: bool = True) -> tuple[dict, dict | None, int]:
+    """(episode start, summary or None, whole steps) of a file.
+
+    `check` reads the whole file, every CRC checked (a damaged file raises `RecordingError`); without
+    it, as little as it can: the summary section (its CRC checked) and the chunks holding the header
+    and summary (theirs checked), falling back to the whole file when there is no intact summary.
+    """
+    if check:
+        ep = read_episode(path, frames=False)
+        return ep.metadata, ep.summary, len(ep.steps["step"])
     try:
         with open(path, "rb") as f:
-            reader = make_reader(f)
-            summary_section = reader.get_summary()
+            reader = make_reader(f, validate_crcs=True)
+            summary_section = reader.get_summary() if summary_crc_ok(f) else None
             if summary_section is not None:
                 start = end = None
                 counts = summary_section.statistics.channel_message_counts if summary_section.statistics else {}
@@ -218,13 +281,12 @@ def read_header(path: Path) -> tuple[dict, dict | None, int]:
                         start = rs.EpisodeStart.FromString(message.data)
                     else:
                         end = rs.EpisodeSummary.FromString(message.data)
-                if start is not None:
-                    meta = _message_dict(start)
-                    meta["env_config"] = json.loads(meta.pop("env_config_json") or "{}")
+                if start is not None and start.record_id and start.episode_id:
+                    meta = _header_meta(path, start)
                     n = sum(counts.get(c, 0) for c in steps_channel)
                     return meta, (_message_dict(end) if end is not None else None), n
-    except (McapError, EOFError, ValueError, OSError, DecodeError):
-        pass  # no summary section (a truncated file): stream it
+    except (McapError, EOFError, ValueError, OSError, DecodeError, struct.error):
+        pass  # no summary section (a truncated file) or one that does not check out: scan the file
     ep = read_episode(path, frames=False)
     return ep.metadata, ep.summary, len(ep.steps["step"])
 
@@ -249,7 +311,7 @@ def index_row(path: Path, directory: Path) -> dict:
         "shortest_path_length": float(meta["shortest_path_length"]) if meta["has_shortest_path"] else None,
         "return_total": float(summary["return_total"]) if summary is not None else float("nan"),
         "ended_by": summary["ended_by"] if summary is not None else "truncated",
-        "status": "truncated" if truncated else "complete",
+        "status": "truncated" if truncated else "gaps" if summary.get("dropped_steps") else "complete",
         "file": str(path.relative_to(directory)), "bytes": path.stat().st_size,
     }
 
@@ -315,9 +377,15 @@ class Recording:
         return table
 
     def episodes(self, frames: bool = True, **filters) -> Iterator[RecordedEpisode]:
-        """Decode matching episodes one at a time (streaming: one episode in memory at a time)."""
+        """Decode matching episodes one at a time (streaming: one episode in memory at a time); a file
+        damaged since it was indexed is skipped and its one-line reason added to `problems`."""
         for rel in self.select(**filters).column("file").to_pylist():
-            yield read_episode(self.directory / rel, frames=frames)
+            try:
+                ep = read_episode(self.directory / rel, frames=frames)
+            except RecordingError as exc:
+                self.problems.append(str(exc))
+                continue
+            yield ep
 
     def episode(self, key: str, frames: bool = True) -> RecordedEpisode:
         """By record id (file stem) or dataset episode id (the first recorded one)."""

@@ -141,7 +141,26 @@ def record(config: RecordConfig, progress=None) -> dict:
     env_cfg = config.env_config()
     n_available = len(episode_set_for(env_cfg))
     plan = list(enumerate(_plan(n_available, config.episodes, config.seed)))
-    RecordingWriter(config.out, config.recorder_options(), meta=_meta(config, env_cfg))  # the directory, recording.json
+    refuse_existing(Path(config.out))
+    owner = RecordingWriter(config.out, config.recorder_options(), meta=_meta(config, env_cfg))  # recording.json, lock
+    try:
+        return _record(config, env_cfg, plan, progress)
+    finally:
+        owner.release()
+
+
+def refuse_existing(out: Path) -> None:
+    """One recording per directory: an existing one is never mixed with a new one."""
+    if out.exists() and not out.is_dir():
+        raise ObjnavError(f"--out {out}: exists and is not a directory; choose a new directory")
+    episodes = out / "episodes"
+    n = sum(1 for _ in episodes.iterdir()) if episodes.is_dir() else 0
+    if n or (out / "index.parquet").exists():
+        raise ObjnavError(f"--out {out}: already holds a recording ({n} episode files); record into a new "
+                          "directory (a recording is never mixed with another)")
+
+
+def _record(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress) -> dict:
     t0 = time.perf_counter()
     progress = progress or _progress_printer(len(plan))
     if config.workers == 1:

@@ -67,6 +67,7 @@ _MESSAGES = {
         ("success", "bool"), ("spl", "double"), ("path_length", "double"), ("steps", "uint32"),
         ("return_total", "double"), ("return_intrinsic", "double"), ("ended_by", "string"),
         ("shortest_path_length", "double"), ("cells_visited", "uint32"), ("target_seen", "bool"),
+        ("dropped_steps", "uint32"),  # step records a repair could not salvage (damaged chunks); 0 when whole
     ],
 }
 
@@ -105,12 +106,13 @@ BREAKDOWN_FIELDS = {"slack": "r_slack", "success": "r_success", "geodesic": "r_g
 
 def summary_message(*, success: bool, spl: float, path_length: float, steps: int, return_total: float,
                     return_intrinsic: float, ended_by: str, shortest_path_length: float | None,
-                    cells_visited: int, target_seen: bool):
+                    cells_visited: int, target_seen: bool, dropped_steps: int = 0):
     """The `/objnav/summary` message: how an episode ended (or was cut, `ended_by="truncated"`)."""
     return EpisodeSummary(success=bool(success), spl=float(spl), path_length=float(path_length), steps=int(steps),
                           return_total=float(return_total), return_intrinsic=float(return_intrinsic),
                           ended_by=ended_by, shortest_path_length=float(shortest_path_length or 0.0),
-                          cells_visited=int(cells_visited), target_seen=bool(target_seen))
+                          cells_visited=int(cells_visited), target_seen=bool(target_seen),
+                          dropped_steps=int(dropped_steps))
 
 
 # ----- the index: one row per episode file (index.parquet) -----

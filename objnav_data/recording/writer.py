@@ -37,6 +37,7 @@ from objnav_data.env.config import config_dict
 from objnav_data.env.records import EpisodeEnd, EpisodeStart, StepRecord
 from objnav_data.errors import ObjnavError
 from objnav_data.recording import schema as rs
+from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.schema import BREAKDOWN_FIELDS, schema_data, write_index
 
@@ -317,10 +318,19 @@ class RecordingWriter:
     """A recording directory: `begin()` an episode per reset, the index on `close()`."""
 
     def __init__(self, directory: str | Path, options: RecorderOptions = RecorderOptions(),
-                 meta: dict | None = None, prefix: str = "", index_every: int = 100) -> None:
+                 meta: dict | None = None, prefix: str = "", index_every: int = 100, lock: bool | None = None) -> None:
+        """`meta` makes this the recording's owner: it writes recording.json and, unless `lock=False`,
+        holds the writer lock until `close()` (worker processes writing episode files pass neither)."""
         self.directory = Path(directory)
         self.episodes_dir = self.directory / "episodes"
-        self.episodes_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.episodes_dir.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError):
+            raise ObjnavError(f"{self.directory}: exists and is not a recording directory; choose another "
+                              "output directory") from None
+        except OSError as exc:
+            raise ObjnavError(f"{self.directory}: cannot be created ({exc.strerror})") from None
+        self._lock = WriterLock(self.directory, "a recorder") if (meta is not None if lock is None else lock) else None
         self.options, self.prefix, self.index_every = options, prefix, index_every
         self.rows: list[dict] = []
         self.bytes = 0
@@ -348,4 +358,13 @@ class RecordingWriter:
         return row
 
     def close(self) -> Path:
-        return write_index(self.directory, self.rows)
+        try:
+            return write_index(self.directory, self.rows)
+        finally:
+            self.release()
+
+    def release(self) -> None:
+        """Let another writer have the recording (`close()` does this too)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None

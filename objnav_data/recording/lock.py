@@ -1,0 +1,40 @@
+"""One writer per recording: an exclusive `flock` on `DIR/.writer.lock`, held while recording.
+
+The kernel drops the lock when its process dies (SIGKILL included), so a killed recorder never
+leaves a recording locked; a second writer fails at once with one line naming the first.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import socket
+from pathlib import Path
+
+from objnav_data.errors import ObjnavError
+
+LOCK_NAME = ".writer.lock"
+
+
+class WriterLock:
+    """Held from construction until `release()`."""
+
+    def __init__(self, directory: str | Path, what: str) -> None:
+        self.path = Path(directory) / LOCK_NAME
+        self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(self._fd, 300, 0).decode(errors="replace").strip() or "another process"
+            os.close(self._fd)
+            self._fd = None
+            raise ObjnavError(f"{Path(directory)}: {holder} is writing this recording; wait for it to finish or "
+                              "record into another directory") from None
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, f"{what} (pid {os.getpid()} on {socket.gethostname()})".encode(), 0)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None

@@ -1,0 +1,305 @@
+"""Recording integrity: CRCs written and checked against the `mcap` library's readers, a flipped
+byte in each record kind found on every read path with its offset, a damaged middle told apart
+from a cut end, repair salvaging both sides, one bad file never sinking the rest."""
+
+import os
+import shutil
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+
+from objnav_data.cli.main import main as data_main
+from objnav_data.cli.record import main as record_main
+from objnav_data.recording.crc import crc32_combine
+from objnav_data.recording.mcap_scan import RECORD_NAMES
+from objnav_data.recording.reader import Recording, RecordingError, build_index, read_episode
+from objnav_data.recording.repair import file_state, verify
+from objnav_train.replay import ReplayStream, load_sequence
+from viewers.cli import main as view_main
+
+
+def record(out: Path, compression: str = "none", episodes: int = 3) -> Path:
+    assert record_main(["--out", str(out), "--episodes", str(episodes), "--size", "32", "--policy", "expert",
+                        "--split", "val", "--compression", compression, "--flush-every", "4"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    root = tmp_path_factory.mktemp("integrity")
+    return {c: record(root / c, c) for c in ("none", "zstd", "lz4")}
+
+
+def top_records(data: bytes) -> list[tuple[str, int, int]]:
+    """(kind, offset, size) of every top-level record, by walking the file with the spec's layout."""
+    out, pos = [], 8
+    while pos + 9 <= len(data) - 8:
+        size = 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+        out.append((RECORD_NAMES[data[pos]], pos, size))
+        pos += size
+    return out
+
+
+def longest(directory: Path) -> Path:
+    return max((directory / "episodes").glob("*.mcap"), key=lambda p: p.stat().st_size)
+
+
+def copy_recording(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_crc32_combine_matches_zlib():
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 3, 64, 4097, 150_528):
+        a, b = rng.bytes(int(rng.integers(0, 100))), rng.bytes(n)
+        assert crc32_combine(zlib.crc32(a), zlib.crc32(b), len(b)) == zlib.crc32(a + b)
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+def test_crcs_written_and_valid_for_the_mcap_library(recordings, compression):
+    for path in (recordings[compression] / "episodes").glob("*.mcap"):
+        with open(path, "rb") as f:  # stream reader: chunk CRCs and the data section CRC validated
+            records = list(StreamReader(f, validate_crcs=True).records)
+        with open(path, "rb") as f:
+            raw = list(StreamReader(f, emit_chunks=True).records)
+        chunks = [r for r in raw if type(r).__name__ == "Chunk"]
+        data_end = next(r for r in raw if type(r).__name__ == "DataEnd")
+        assert chunks and all(c.uncompressed_crc != 0 for c in chunks) and data_end.data_section_crc != 0
+        assert {c.compression for c in chunks} == {"" if compression == "none" else compression}
+        with open(path, "rb") as f:  # seeking reader, chunk CRCs validated
+            n = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
+        assert n == sum(1 for r in records if type(r).__name__ == "Message") > 0
+        ep = read_episode(path)
+        assert ep.integrity == "complete" and not ep.problems and ep.summary is not None
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_a_flipped_byte_in_every_record_kind_is_found(recordings, compression, tmp_path):
+    src = longest(recordings[compression])
+    data = src.read_bytes()
+    kinds = {}
+    for kind, offset, size in top_records(data):
+        kinds.setdefault(kind, []).append((offset, size))
+    assert {"Header", "Schema", "Channel", "Chunk", "MessageIndex", "DataEnd", "Statistics", "ChunkIndex",
+            "SummaryOffset"} <= set(kinds)
+    footer = len(data) - 8 - 29
+    targets = [(k, o, s) for k, spots in kinds.items() for o, s in spots[:2]] + [("Footer", footer, 29)]
+    bad = tmp_path / "x.mcap"
+    for kind, offset, size in targets:
+        for at in (offset + 3, offset + size // 2, offset + size - 1):  # its length, its middle, its end
+            flipped = bytearray(data)
+            flipped[at] ^= 0x04
+            bad.write_bytes(bytes(flipped))
+            with pytest.raises(RecordingError, match=r"at byte \d+") as caught:
+                read_episode(bad)
+            assert str(bad) in str(caught.value)
+            assert file_state(bad, tmp_path).state in ("damaged", "corrupt"), (kind, at)
+
+
+def test_the_mcap_library_sees_the_chunk_crc_too(recordings, tmp_path):
+    src = longest(recordings["none"])
+    data = bytearray(src.read_bytes())
+    chunk = [o for k, o, s in top_records(bytes(data)) if k == "Chunk"][2]
+    data[chunk + 200] ^= 1  # inside frame or step bytes
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(bytes(data))
+    with open(bad, "rb") as f, pytest.raises(Exception, match="crc"):
+        list(StreamReader(f, validate_crcs=True).records)
+    with pytest.raises(RecordingError, match=f"Chunk at byte {chunk}: CRC mismatch"):
+        read_episode(bad)
+
+
+def test_cuts_at_every_record_boundary_are_cuts_not_damage(recordings, tmp_path):
+    src = longest(recordings["lz4"])
+    data = src.read_bytes()
+    records = top_records(data)
+    first_chunk_end = next(o + s for k, o, s in records if k == "Chunk")
+    part = tmp_path / "episodes" / ".x.mcap.part"
+    part.parent.mkdir()
+    full = read_episode(src)
+    for kind, offset, size in records + [("end", len(data) - 8, 0)]:
+        for cut in (offset, offset + size // 2):
+            part.write_bytes(data[:cut])
+            if cut < first_chunk_end:
+                with pytest.raises(RecordingError, match="no objnav episode header"):
+                    read_episode(part)
+                continue
+            ep = read_episode(part, frames=False)  # a .part: its whole steps, no error
+            assert ep.integrity == "cut", (kind, cut)
+            n = len(ep.steps["step"])
+            assert np.array_equal(ep.steps["x"], full.steps["x"][:n])  # an exact prefix
+    # the same cut in a finished .mcap is damage: the file was whole once
+    mcap = tmp_path / "episodes" / "y.mcap"
+    mcap.write_bytes(data[:len(data) // 2])
+    with pytest.raises(RecordingError, match="cut short"):
+        read_episode(mcap)
+
+
+def test_damaged_middle_is_not_a_cut_and_repair_keeps_both_sides(recordings, tmp_path):
+    rec = copy_recording(recordings["none"], tmp_path / "rec")
+    path = longest(rec)
+    whole = read_episode(path)
+    data = bytearray(path.read_bytes())
+    chunks = [o for k, o, s in top_records(bytes(data)) if k == "Chunk"]
+    middle = chunks[len(chunks) // 2]
+    data[middle + 3] ^= 0x40  # the middle chunk's length: reads past anything sensible
+    path.write_bytes(bytes(data))
+    ep = read_episode(path, salvage=True)
+    assert ep.integrity == "damaged" and ep.problems[0].startswith(f"Chunk at byte {middle}: unreadable")
+    assert ep.gaps and ep.summary is not None  # steps after the damage, and the summary, still read
+    states, _ = verify(rec)
+    assert [s.state for s in states if s.file.endswith(path.name)] == ["damaged"]
+    assert data_main(["verify", str(rec)]) == 1
+
+    assert data_main(["repair", str(rec)]) == 0
+    fixed = read_episode(path)
+    assert fixed.integrity == "complete" and fixed.summary["dropped_steps"] == sum(b - a - 1 for a, b in ep.gaps) > 0
+    assert fixed.summary["success"] == whole.summary["success"]
+    kept = fixed.steps["step"]
+    assert kept[0] == 0 and kept[-1] == whole.steps["step"][-1]  # both sides of the hole
+    assert np.array_equal(fixed.frames, whole.frames[kept])
+    # the repaired summary carries the episode's last time, not the repair's
+    assert fixed.summary is not None and _summary_time(path) == int(fixed.steps["log_time_ns"][-1])
+    row = Recording(rec).index.filter(__import__("pyarrow").compute.equal(
+        Recording(rec).index.column("file"), f"episodes/{path.name}")).to_pylist()[0]
+    assert row["status"] == "gaps"
+    with pytest.raises(RecordingError, match="lost to damage"):
+        load_sequence(path)
+    assert data_main(["verify", str(rec)]) == 0
+    with open(path, "rb") as f:
+        list(StreamReader(f, validate_crcs=True).records)
+
+
+def _summary_time(path: Path) -> int:
+    with open(path, "rb") as f:
+        return next(m.log_time for _, c, m in make_reader(f).iter_messages(topics=["/objnav/summary"]))
+
+
+def test_a_flipped_message_index_is_damage_and_repair_mends_it_whole(recordings, tmp_path):
+    rec = copy_recording(recordings["none"], tmp_path / "rec")
+    path = longest(rec)
+    whole = read_episode(path)
+    data = bytearray(path.read_bytes())
+    index = [o for k, o, s in top_records(bytes(data)) if k == "MessageIndex"][1]
+    data[index + 3] ^= 0x10  # its length
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=f"MessageIndex at byte {index}"):
+        read_episode(path)
+    ep = read_episode(path, salvage=True)
+    assert len(ep.steps["step"]) == len(whole.steps["step"])  # every step still read, none lost
+    assert data_main(["repair", str(rec)]) == 0
+    fixed = read_episode(path)
+    assert fixed.integrity == "complete" and not fixed.gaps and fixed.summary["dropped_steps"] == 0
+    assert np.array_equal(fixed.frames, whole.frames)
+
+
+def test_one_bad_file_never_sinks_the_recording(recordings, tmp_path, capsys):
+    rec = copy_recording(recordings["zstd"], tmp_path / "rec")
+    files = sorted((rec / "episodes").glob("*.mcap"))
+    bad = files[0]
+    data = bytearray(bad.read_bytes())
+    data[[o for k, o, s in top_records(bytes(data)) if k == "Chunk"][0] + 100] ^= 0xFF  # the header's chunk
+    bad.write_bytes(bytes(data))
+    (rec / "index.parquet").unlink()
+    table, problems = build_index(rec)
+    assert table.num_rows == len(files) - 1 and len(problems) == 1 and bad.name in problems[0]
+    assert "at byte" in problems[0]
+    assert len(list(Recording(rec).episodes(frames=False))) == len(files) - 1
+    png = tmp_path / "all.png"
+    assert view_main([*map(str, files), "--png", str(png)]) == 0 and png.exists()
+    assert "skipped:" in capsys.readouterr().err
+    stream = ReplayStream(tuple(files), load_sequence, seed=0, on_skip=lambda line: skipped.append(line))
+    skipped: list[str] = []
+    got = [stream.next() for _ in range(2 * len(files))]
+    stream.close()
+    assert len(got) == 2 * len(files) and len(skipped) == 1 and bad.name in skipped[0]
+    assert data_main(["repair", str(rec)]) == 1  # the header is gone: nothing to mend, and it says so
+    assert "not mended" in capsys.readouterr().err
+
+
+def test_repair_clears_empty_and_header_only_parts(recordings, tmp_path, capsys):
+    rec = copy_recording(recordings["none"], tmp_path / "rec")
+    src = longest(rec)
+    data = src.read_bytes()
+    (rec / "episodes" / ".000007_lost.mcap.part").write_bytes(b"")
+    (rec / "episodes" / ".000008_lost.mcap.part").write_bytes(data[:31])  # magic and header record
+    assert data_main(["verify", str(rec)]) == 1
+    assert data_main(["repair", str(rec)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("removed") >= 2 and "record it again" in out
+    assert not list((rec / "episodes").glob(".*.part"))
+    assert data_main(["verify", str(rec)]) == 0
+
+
+def test_a_foreign_file_on_the_episode_topic_is_not_indexed(recordings, tmp_path):
+    from mcap.writer import Writer
+
+    rec = copy_recording(recordings["none"], tmp_path / "rec")
+    with open(rec / "episodes" / "foreign.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("objnav.EpisodeStart", "protobuf", b"")
+        cid = w.register_channel("/objnav/episode", "protobuf", sid)
+        w.add_message(cid, 0, b"", 0)  # an EpisodeStart with every field empty
+        w.finish()
+    table, problems = build_index(rec)
+    assert "foreign.mcap" not in " ".join(table.column("file").to_pylist())
+    assert any("no record or episode id" in p for p in problems)
+
+
+def test_old_files_without_crcs_still_read(recordings, tmp_path):
+    """Files written before CRCs (zeros: "not available" in MCAP) read as before."""
+    src = longest(recordings["none"])
+    data = bytearray(src.read_bytes())
+    for kind, offset, size in top_records(bytes(data)):
+        if kind == "Chunk":
+            data[offset + 9 + 24:offset + 9 + 28] = b"\0\0\0\0"
+        elif kind == "DataEnd":
+            data[offset + 9:offset + 13] = b"\0\0\0\0"
+    old = tmp_path / "old.mcap"
+    old.write_bytes(bytes(data))
+    ep = read_episode(old)
+    assert ep.integrity == "complete" and len(ep.steps["step"]) == len(read_episode(src).steps["step"])
+    os.remove(old)
+
+
+def test_one_writer_per_recording(recordings, tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from objnav_data.errors import ObjnavError
+    from objnav_data.recording.lock import WriterLock
+
+    args = ["--episodes", "1", "--size", "32", "--split", "val"]
+    assert record_main(["--out", str(recordings["none"]), *args]) == 2  # an existing recording is never mixed
+    err = capsys.readouterr().err
+    assert "already holds a recording" in err and err.count("\n") == 1
+    target = tmp_path / "new"
+    target.mkdir()
+    held = WriterLock(target, "a test")
+    assert record_main(["--out", str(target), *args]) == 2  # a second writer fails at once
+    err = capsys.readouterr().err
+    assert "a test (pid" in err and err.count("\n") == 1
+    held.release()
+    assert record_main(["--out", str(target), *args]) == 0
+    WriterLock(target, "after").release()  # released when the recorder finished
+    # a holder killed with SIGKILL leaves no lock behind
+    code = f"from objnav_data.recording.lock import WriterLock; WriterLock({str(tmp_path)!r}, 'x'); print('held', flush=True); " \
+           "import time; time.sleep(60)"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    with pytest.raises(ObjnavError, match="x \\(pid"):
+        WriterLock(tmp_path, "y")
+    proc.kill()
+    proc.wait()
+    WriterLock(tmp_path, "y").release()
+    file_out = tmp_path / "afile"
+    file_out.write_text("x")
+    assert record_main(["--out", str(file_out), *args]) == 2
+    assert "not a directory" in capsys.readouterr().err
