@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import sys
 
-from objnav_data.cli import fetch, generate, index, lengths, repair, sim_check, splits, steps, verify
+from objnav_data.cli import export, fetch, generate, index, lengths, repair, sim_check, splits, steps, verify
 from objnav_data.errors import ObjnavError
 from objnav_data.typed_config import OneLineParser
 
-COMMANDS = (splits, lengths, fetch, generate, sim_check, index, steps, verify, repair)
+COMMANDS = (splits, lengths, fetch, generate, sim_check, index, steps, verify, repair, export)
 
 
 def build_parser() -> OneLineParser:

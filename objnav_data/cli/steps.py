@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import pyarrow as pa
-
 from objnav_data.dataset.episodes import save_parquet
-from objnav_data.recording.reader import STEP_FIELDS, Recording
+from objnav_data.recording.reader import Recording
+from objnav_data.recording.steps_table import steps_table
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -16,22 +15,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("directory", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(run=run)
-
-
-def steps_table(recording: Recording) -> pa.Table:
-    parts = []
-    for ep in recording.episodes(frames=False):
-        n = len(ep.steps["step"])
-        columns = {"record_id": pa.array([ep.record_id] * n), "episode_id": pa.array([ep.metadata["episode_id"]] * n),
-                   "scene": pa.array([ep.metadata["scene"]] * n), "target": pa.array([ep.metadata["target"]] * n)}
-        columns.update({name: pa.array(ep.steps[name]) for name in (*STEP_FIELDS, "log_time_ns")})
-        if ep.action_probs is not None:  # per action step; the final observation has none
-            probs = [row.tolist() for row in ep.action_probs] + [None] * (n - len(ep.action_probs))
-            columns["action_probs"] = pa.array(probs, pa.list_(pa.float32()))
-        parts.append(pa.table(columns))
-    if not parts:
-        return pa.table({"record_id": pa.array([], pa.string())})
-    return pa.concat_tables(parts, promote_options="default")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -32,7 +32,7 @@ from objnav_data.env.visit_grid import visit_counts_per_step
 from objnav_data.recording import schema as rs
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.mcap_scan import NotMcap, raw_image_fields, scan, summary_crc_ok
-from objnav_data.recording.schema import BREAKDOWN_FIELDS, index_table
+from objnav_data.recording.schema import BREAKDOWN_FIELDS, INDEX_SCHEMA, index_table, recording_id_of
 
 STEP_FIELDS = rs.STEP_SCALARS
 
@@ -327,7 +327,7 @@ def build_index(directory: str | Path, skip_bad: bool = True) -> tuple[pa.Table,
             if not skip_bad:
                 raise
             problems.append(str(exc))
-    return index_table(rows), problems
+    return index_table(rows, recording_id_of(directory)), problems
 
 
 class Recording:
@@ -358,7 +358,7 @@ class Recording:
                     table = pq.read_table(path)
                 except (OSError, pa.ArrowInvalid):
                     table = None
-            if table is None or set(table.column("file").to_pylist()) != files:
+            if table is None or table.schema != INDEX_SCHEMA or set(table.column("file").to_pylist()) != files:
                 table, self.problems = build_index(self.directory)
             self._index = table
         return self._index

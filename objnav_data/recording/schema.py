@@ -116,29 +116,74 @@ def summary_message(*, success: bool, spl: float, path_length: float, steps: int
 
 
 # ----- the index: one row per episode file (index.parquet) -----
+DIFFICULTY_ORDER = ("easy", "medium", "hard")
+# an ordered dictionary: sorts easy < medium < hard in pyarrow and polars, not alphabetically
+DIFFICULTY_TYPE = pa.dictionary(pa.int8(), pa.string(), ordered=True)
+ID_COLUMNS = ("recording_id", "episode_uid")  # the recording's id; recording_id/record_id, unique across recordings
 INDEX_SCHEMA = pa.schema([
+    ("recording_id", pa.string()), ("episode_uid", pa.string()),
     ("record_id", pa.string()), ("episode_id", pa.string()), ("scene", pa.string()), ("target", pa.string()),
-    ("split", pa.string()), ("difficulty", pa.string()), ("policy", pa.string()), ("backend", pa.string()),
+    ("split", pa.string()), ("difficulty", DIFFICULTY_TYPE), ("policy", pa.string()), ("backend", pa.string()),
     ("steps", pa.int64()), ("success", pa.bool_()), ("spl", pa.float64()), ("path_length", pa.float64()),
     ("shortest_path_length", pa.float64()), ("return_total", pa.float64()), ("ended_by", pa.string()),
     ("status", pa.string()), ("file", pa.string()), ("bytes", pa.int64()),
 ])
 INDEX_COLUMNS = tuple(INDEX_SCHEMA.names)
+ROW_COLUMNS = tuple(c for c in INDEX_COLUMNS if c not in ID_COLUMNS)  # what a row builder supplies
 
 
-def index_table(rows: list[dict]) -> pa.Table:
-    """Index rows (dicts with exactly INDEX_COLUMNS, whoever built them) as a table sorted by record id."""
+def difficulty_array(values: list) -> pa.DictionaryArray:
+    """Difficulties as the ordered dictionary (easy, medium, hard); anything else is null."""
+    codes = [DIFFICULTY_ORDER.index(v) if v in DIFFICULTY_ORDER else None for v in values]
+    return pa.DictionaryArray.from_arrays(pa.array(codes, pa.int8()), pa.array(DIFFICULTY_ORDER), ordered=True)
+
+
+def recording_id_of(directory: Path) -> str:
+    """The recording's id from its recording.json (written when it was made); a recording made before
+    ids gets one derived from its location, stable from run to run."""
+    import json
+    import uuid
+
+    path = Path(directory) / "recording.json"
+    try:
+        found = json.loads(path.read_text()).get("recording_id")
+    except (OSError, ValueError, AttributeError):
+        found = None
+    return found or uuid.uuid5(uuid.NAMESPACE_URL, f"objnav:{Path(directory).resolve()}").hex
+
+
+def _absent(value):
+    """NULL for what a row does not know (NaN: no summary)."""
+    return None if isinstance(value, float) and value != value else value
+
+
+def index_table(rows: list[dict], recording_id: str) -> pa.Table:
+    """Index rows (dicts with exactly ROW_COLUMNS, whoever built them; ID_COLUMNS are recomputed) as a
+    table sorted by record id, with the recording's id and a globally unique episode id."""
+    clean = []
     for row in rows:
-        if row.keys() != set(INDEX_COLUMNS):
-            raise ValueError(f"index row of {row.get('record_id')!r} has columns {sorted(row)}, not {INDEX_COLUMNS}")
-    return pa.Table.from_pylist(sorted(rows, key=lambda r: r["record_id"]), schema=INDEX_SCHEMA)
+        row = {k: v for k, v in row.items() if k not in ID_COLUMNS}
+        if row.keys() != set(ROW_COLUMNS):
+            raise ValueError(f"index row of {row.get('record_id')!r} has columns {sorted(row)}, not {ROW_COLUMNS}")
+        row = {k: _absent(v) for k, v in row.items()}
+        if row["status"] != "complete":
+            row["spl"] = None  # an episode without its end has no SPL
+        clean.append(row)
+    clean.sort(key=lambda r: r["record_id"])
+    columns = {"recording_id": pa.array([recording_id] * len(clean), pa.string()),
+               "episode_uid": pa.array([f"{recording_id}/{r['record_id']}" for r in clean], pa.string())}
+    for name in ROW_COLUMNS:
+        values = [r[name] for r in clean]
+        columns[name] = difficulty_array(values) if name == "difficulty" else \
+            pa.array(values, INDEX_SCHEMA.field(name).type)
+    return pa.table(columns, schema=INDEX_SCHEMA)
 
 
 def write_index(directory: Path, rows: list[dict]) -> Path:
     """`index.parquet` in the recording directory, replaced atomically."""
     path = Path(directory) / "index.parquet"
     tmp = path.with_name(".index.parquet.tmp")
-    pq.write_table(index_table(rows), tmp)
+    pq.write_table(index_table(rows, recording_id_of(directory)), tmp)
     os.replace(tmp, path)
     return path
 

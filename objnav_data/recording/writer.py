@@ -22,6 +22,7 @@ import json
 import math
 import os
 import time
+import uuid
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -39,7 +40,7 @@ from objnav_data.errors import ObjnavError
 from objnav_data.recording import schema as rs
 from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
-from objnav_data.recording.schema import BREAKDOWN_FIELDS, schema_data, write_index
+from objnav_data.recording.schema import BREAKDOWN_FIELDS, recording_id_of, schema_data, write_index
 
 IMAGE_CODECS = ("raw", "png", "jpeg")
 COMPRESSIONS = {"none": "", "zstd": "zstd", "lz4": "lz4"}
@@ -335,8 +336,9 @@ class RecordingWriter:
         self.rows: list[dict] = []
         self.bytes = 0
         self._seq = 0
-        if meta is not None:
-            meta = {**meta, "recorder": asdict(options)}
+        if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
+            meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
+                    else uuid.uuid4().hex, **meta, "recorder": asdict(options)}
             tmp = self.directory / ".recording.json.tmp"
             tmp.write_text(json.dumps(meta, indent=2, default=str))
             os.replace(tmp, self.directory / "recording.json")

@@ -1,0 +1,32 @@
+"""`objnav-data export DIR --to minari OUT`: a recording in another library's dataset format."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from objnav_data.recording.minari_export import export_minari
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="write a recording's complete episodes as a Minari dataset")
+    p.add_argument("directory", type=Path)
+    p.add_argument("--to", choices=["minari"], required=True, help="the format (minari)")
+    p.add_argument("out", type=Path, help="the datasets root (Minari's MINARI_DATASETS_PATH)")
+    p.add_argument("--dataset-id", default="objnav/embedded/recording-v0",
+                   help="Minari dataset id, namespace/env/name-vN (default objnav/embedded/recording-v0)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    def progress(k: int, n: int) -> None:
+        if k == n or k % 50 == 0:
+            print(f"\rexporting: {k}/{n} episodes", end="\n" if k == n else "", file=sys.stderr, flush=True)
+
+    r = export_minari(args.directory, args.out, args.dataset_id, progress)
+    for problem in r["problems"]:
+        print(f"skipped: {problem}", file=sys.stderr)
+    print(f"{r['path']}: {r['episodes']} episodes ({r['skipped']} not exported: truncated, damaged or empty); "
+          f"load with MINARI_DATASETS_PATH={args.out} minari.load_dataset({args.dataset_id!r})")
+    return 0
