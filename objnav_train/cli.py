@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
+from objnav_data.output_paths import output_dir
+from objnav_data.recording.rollouts import refuse_existing
 from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, with_settings
 
 from .config import TrainConfig, config_from_dict, load_config
@@ -85,6 +87,11 @@ def run_train(argv: list[str]) -> int:
     if args.until_update is not None and args.until_update < 1:
         raise ObjnavError(f"--until-update {args.until_update}: must be at least 1")
     cfg, resume = config_from_args(args)
+    output_dir(cfg.out, "--out")
+    if cfg.record:
+        output_dir(cfg.record, "--record")
+        if not resume:
+            refuse_existing(Path(cfg.record))
     result = train(cfg, resume=resume, until_update=args.until_update)
     unit = "recorded steps" if cfg.source == "replay" else "env steps"
     print(f"done: {result['updates']} updates, {result['env_steps']} {unit} -> {cfg.out} "
@@ -125,6 +132,10 @@ def run_eval(argv: list[str]) -> int:
 
     if args.episodes is not None and args.episodes < 1:
         raise ObjnavError(f"--episodes {args.episodes}: must be at least 1 (or left out for all)")
+    if args.out is not None:
+        output_dir(args.out, "--out")
+    if args.record:
+        output_dir(args.record, "--record")
     agent, cfg, path = load_agent(args.target)
     splits = ["train", "val"] if args.split == "both" else [args.split]
     rows = {}

@@ -82,7 +82,11 @@ def resnet18_trunk(weights: str) -> nn.Module:
         path = Path(weights)
         if not path.is_file():
             raise ObjnavError(f"--encoder-weights {weights}: no such file (a ResNet18 state dict, or 'random')")
-        net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        try:
+            net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        except Exception as exc:  # not a torch file, or another network's weights: torch raises many kinds
+            raise ObjnavError(f"--encoder-weights {weights}: not a ResNet18 state dict ({type(exc).__name__}); pass "
+                              "a torchvision resnet18 .pth file, 'imagenet' or 'random'") from None
     trunk = nn.Sequential(*list(net.children())[:-2])
     for p in trunk.parameters():
         p.requires_grad_(False)

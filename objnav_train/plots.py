@@ -43,8 +43,14 @@ def plot_run(run: str | Path, out: str | Path | None = None, window: int = 64) -
     metrics = run / "metrics.parquet"
     if not metrics.exists():
         raise ObjnavError(f"{run}: no metrics.parquet (not a training run directory?)")
-    rows = pq.read_table(metrics).to_pydict()
-    val = pq.read_table(run / "val.parquet").to_pydict() if (run / "val.parquet").exists() else None
+    try:
+        rows = pq.read_table(metrics).to_pydict()
+        val = pq.read_table(run / "val.parquet").to_pydict() if (run / "val.parquet").exists() else None
+    except Exception as exc:  # a cut or foreign file: pyarrow raises several kinds
+        raise ObjnavError(f"{run}: its metrics do not read ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
+                          "a training run rewrites them at its next checkpoint") from None
+    if "env_steps" not in rows:
+        raise ObjnavError(f"{run}/metrics.parquet: not a training run's metrics (no env_steps column)")
     x = np.array(rows["env_steps"], dtype=float)
     replay = "replay_pass" in rows
     panels = REPLAY_PANELS["bc" if "loss_bc" in rows else "ppo"] if replay else PANELS

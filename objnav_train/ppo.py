@@ -39,6 +39,8 @@ class PPOConfig:
     def __post_init__(self) -> None:
         for name in ("lr", "clip", "value_clip", "max_grad_norm"):
             check(getattr(self, name) > 0, name, f"must be positive, got {getattr(self, name)!r}")
+        check(self.clip <= 1, "clip", f"is PPO's ratio clip: must be at most 1 (the study: 0.1), got {self.clip!r}")
+        check(self.lr < 1, "lr", f"must be below 1 (the study: 3e-4), got {self.lr!r}")
         for name in ("lr_end", "value_coef", "entropy_coef", "beta_extrinsic", "beta_intrinsic"):
             check(getattr(self, name) >= 0, name, f"must be 0 or more, got {getattr(self, name)!r}")
         for name in ("gamma", "gamma_intrinsic", "gae_lambda"):

@@ -54,6 +54,11 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
     rnd = RND(32 if cfg.model.name == "cnn" else 512) if cfg.env.reward.intrinsic else None
     learner = Learner(agent, cfg.ppo, rnd, np_rng)
     intrinsic = IntrinsicRewards(cfg.env.reward, rnd, cfg.workers, cfg.ppo.gamma_intrinsic) if rnd else None
+    if not resume:  # --init files are checked before anything is written
+        if cfg.init:
+            checkpoint.init_from(agent, cfg.init)
+        if cfg.init_encoder:
+            checkpoint.init_from(agent, cfg.init_encoder, encoder_only=True)
     log("config:\n" + yaml.safe_dump(to_dict(cfg), sort_keys=False))
     run.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run / "config.yaml")
@@ -88,12 +93,6 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
             f"{'recorded' if cfg.source == 'replay' else 'env'} steps)")
         return st
 
-    def init_weights() -> None:
-        if cfg.init:
-            checkpoint.init_from(agent, cfg.init)
-        if cfg.init_encoder:
-            checkpoint.init_from(agent, cfg.init_encoder, encoder_only=True)
-
     def validate() -> None:
         r = evaluate_agent(agent, cfg.val_env(), episodes=cfg.val_episodes, seed=cfg.seed + 12345)
         runlog.add_validation({"update": counters["update"], "env_steps": counters["env_steps"],
@@ -108,13 +107,9 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         log(f"replay: {len(data.files)} complete episodes, {data.steps} steps, policies {', '.join(data.policies)}"
             + (f" ({data.skipped} truncated episodes left out)" if data.skipped else ""))
         st = restore() if resume else None
-        if not resume:
-            init_weights()
         check_replay(cfg, agent)
         sampler = ReplaySampler(cfg, data, cfg.model.hidden, tuple(st["replay_position"]) if st else (0, 0), log)
     else:
-        if not resume:
-            init_weights()
         recorder = None
         if cfg.record and not resume:
             recorder = TrainingRecorder(cfg.record, {"train_config": to_dict(cfg)})

@@ -16,11 +16,13 @@ import time
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
+from objnav_data.output_paths import output_file
+from objnav_data.typed_config import OneLineParser
 from objnav_data.recording.reader import Recording, RecordingError, read_episode
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="objnav-view", description="View recorded ObjectNav episodes.")
+    p = OneLineParser(prog="objnav-view", description="View recorded ObjectNav episodes.")
     p.add_argument("paths", nargs="+", type=Path, help="episode .mcap files or a recording directory")
     p.add_argument("--save", type=Path, help="write an .rrd instead of opening a viewer")
     p.add_argument("--serve-web", action="store_true", help="serve Rerun's web viewer on 127.0.0.1")
@@ -38,6 +40,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare", action="store_true",
                    help="one dataset episode run by several agents: one map, frames side by side, shared plots")
     return p
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Options and output paths, before anything is read or written."""
+    if args.limit is not None and args.limit < 1:
+        raise ObjnavError(f"--limit must be at least 1, got {args.limit}")
+    for flag, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
+        if not 1 <= port <= 65535:
+            raise ObjnavError(f"{flag} must be a port from 1 to 65535, got {port}")
+    if args.save is not None:
+        output_file(args.save, (".rrd",), "--save")
+    if args.png is not None:
+        output_file(args.png, (".png", ".svg", ".pdf"), "--png")
 
 
 def episode_paths(args: argparse.Namespace) -> list[Path]:
@@ -146,8 +161,9 @@ def save_rrd(files: list[Path], out: Path, compare: bool = False, summary=None) 
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
+        check_args(args)
         summary = None
         if args.overview:
             from viewers.overview import overview, save_overview_png
@@ -201,6 +217,9 @@ def main(argv: list[str] | None = None) -> int:
     except ObjnavError as exc:
         print(f"objnav-view: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk or a vanished directory while writing
+        print(f"objnav-view: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 0
     return 0

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from objnav_data.output_paths import output_dir
 from objnav_data.recording.minari_export import export_minari
 
 
@@ -24,6 +25,7 @@ def run(args: argparse.Namespace) -> int:
         if k == n or k % 50 == 0:
             print(f"\rexporting: {k}/{n} episodes", end="\n" if k == n else "", file=sys.stderr, flush=True)
 
+    output_dir(args.out, "OUT")
     r = export_minari(args.directory, args.out, args.dataset_id, progress)
     for problem in r["problems"]:
         print(f"skipped: {problem}", file=sys.stderr)

@@ -9,6 +9,7 @@ import numpy as np
 
 from objnav_data.dataset.episodes import load_split
 from objnav_data.errors import DatasetError
+from objnav_data.output_paths import output_file
 from objnav_data.dataset.length_figure import plot_lengths
 from objnav_data.dataset.task import TARGET_TYPES
 
@@ -23,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def split_lengths(dataset_dir: Path, split: str) -> dict[str, np.ndarray]:
     episodes = load_split(dataset_dir, split)
+    if not episodes:
+        raise DatasetError(f"{dataset_dir}/{split}: no episodes (its files hold empty lists); choose splits that "
+                           "have some")
     if any(e.shortest_path_length is None for e in episodes):
         raise DatasetError(f"{dataset_dir}/{split}: split has no shortest path lengths; choose splits that do")
     lengths = np.array([e.shortest_path_length for e in episodes])
@@ -31,6 +35,7 @@ def split_lengths(dataset_dir: Path, split: str) -> dict[str, np.ndarray]:
 
 
 def run(args: argparse.Namespace) -> int:
+    output_file(args.out, (".png", ".svg", ".pdf"), "--out")
     per_split = {s: split_lengths(args.dataset_dir, s) for s in args.splits}
     out = plot_lengths(per_split, args.out)
     for split, per_target in per_split.items():

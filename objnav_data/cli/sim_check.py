@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from objnav_data.dataset.episodes import split_files
+from objnav_data.errors import ObjnavError
 from objnav_data.sim.robothor_check import check_scene
 
 
@@ -27,10 +28,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not (0 < args.tolerance < 10):  # also refuses nan
+        raise ObjnavError(f"--tolerance {args.tolerance}: must be a fraction above 0 (0.15 is 15%)")
     results = {}
     t0 = time.perf_counter()
-    for split in args.splits:
-        names = [p.name[: -len(".json.gz")] for p in split_files(args.dataset_dir, split)]
+    per_split = {split: [p.name[: -len(".json.gz")] for p in split_files(args.dataset_dir, split)]
+                 for split in args.splits}
+    if args.scenes:
+        known = {n for names in per_split.values() for n in names}
+        unknown = sorted(set(args.scenes) - known)
+        if unknown:
+            raise ObjnavError(f"--scenes: {', '.join(unknown)} not in {args.dataset_dir} "
+                              f"({', '.join(args.splits)}); e.g. {', '.join(sorted(known)[:3])}")
+    for split, names in per_split.items():
         if args.scenes:
             names = [n for n in names if n in args.scenes]
         rows = []

@@ -13,6 +13,8 @@ import pyarrow.parquet as pq
 from objnav_data.dataset.difficulty import count_table, counts_as_table, target_counts, thresholds, assign
 from objnav_data.dataset.episodes import load_split, split_files
 from objnav_data.dataset.task import DIFFICULTIES, TARGET_TYPES
+from objnav_data.errors import DatasetError
+from objnav_data.output_paths import output_dir
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,6 +30,9 @@ def analyse(dataset_dir: Path, split: str) -> dict:
     """The report as a JSON-ready dict (thresholds and counts are None without path lengths)."""
     n_files = len(split_files(dataset_dir, split))
     episodes = load_split(dataset_dir, split)
+    if not episodes:
+        raise DatasetError(f"{dataset_dir}/{split}: no episodes (its {n_files} files hold empty lists); check the "
+                           "dataset or choose another --split")
     targets = [e.object_type for e in episodes]
     report: dict = {"split": split, "episodes": len(episodes), "files": n_files,
                     "targets": target_counts(targets), "thresholds": None, "counts": None}
@@ -81,6 +86,8 @@ def write_tables(report: dict, out: Path) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out:
+        output_dir(args.out, "--out")
     report = analyse(args.dataset_dir, args.split)
     written = write_tables(report, args.out) if args.out else []
     if args.json:

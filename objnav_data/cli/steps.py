@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from objnav_data.dataset.episodes import save_parquet
+from objnav_data.output_paths import output_file
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.steps_table import steps_table
 
@@ -18,6 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    output_file(args.out, (".parquet",), "--out")
     table = steps_table(Recording(args.directory))
     save_parquet(table, args.out)
     episodes = len(set(table.column("record_id").to_pylist()))

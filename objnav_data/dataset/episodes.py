@@ -96,11 +96,25 @@ def _bad(path: Path, index: int, field: str, problem: str) -> DatasetError:
     return DatasetError(f"{path}: episode {index}: field '{field}': {problem}")
 
 
+# plausible magnitudes (RoboTHOR's apartments span about 10 m): beyond them a value is a typo or damage,
+# and taken as given it would make the simulator allocate for a scene of that size
+MAX_COORDINATE = 1000.0  # metres, any position or path corner
+MAX_PATH_LENGTH = 1000.0  # metres
+MAX_HORIZON = 90.0  # degrees, camera pitch either way
+MAX_ORIENTATION = 3600.0  # degrees, yaw (any multiple of 360 is allowed up to this)
+LIMITS = {"initial_position": MAX_COORDINATE, "shortest_path": MAX_COORDINATE,
+          "shortest_path_length": MAX_PATH_LENGTH, "initial_horizon": MAX_HORIZON,
+          "initial_orientation": MAX_ORIENTATION}
+
+
 def _number(path: Path, index: int, ep: dict, field: str, value: object) -> float:
     if type(value) not in (int, float):  # bool is not a number here
         raise _bad(path, index, field, f"expected a number, got {type(value).__name__}")
     if not math.isfinite(value):
         raise _bad(path, index, field, f"expected a finite number, got {value}")
+    limit = LIMITS.get(field)
+    if limit is not None and abs(value) > limit:
+        raise _bad(path, index, field, f"{value} is beyond the plausible {limit:g} in magnitude (data/README.md)")
     return float(value)
 
 
@@ -205,13 +219,31 @@ def load_file(path: str | Path, split: str, require_paths: bool | None = None) -
     try:
         episodes = [_fast_episode(ep, split, require_paths, numbers) for ep in raw]
         flat = list(chain.from_iterable(numbers))
-        if set(map(type, flat)) <= {int, float} and np.isfinite(np.asarray(flat, dtype=np.float64)).all():
+        values = np.abs(np.asarray(flat, dtype=np.float64))
+        angles = np.array([e.initial_orientation for e in episodes] + [e.initial_horizon for e in episodes])
+        n = len(episodes)
+        if set(map(type, flat)) <= {int, float} and (values <= MAX_COORDINATE).all() and \
+                (np.abs(angles[:n]) <= MAX_ORIENTATION).all() and (np.abs(angles[n:]) <= MAX_HORIZON).all():
+            _check_file(path, episodes)
             return episodes
     except (KeyError, TypeError, ValueError, AttributeError):
         pass
     # something is off: the precise parser names the episode and the field
     episodes = [parse_episode(path, i, ep, split, require_paths) for i, ep in enumerate(raw)]
+    _check_file(path, episodes)
     return episodes
+
+
+def _check_file(path: Path, episodes: list[Episode]) -> None:
+    """What holds across a scene file: one scene (its name's) and unique episode ids."""
+    scene = path.name.removesuffix(".gz").removesuffix(".json")
+    seen: set[str] = set()
+    for i, e in enumerate(episodes):
+        if e.scene != scene:
+            raise _bad(path, i, "scene", f"{e.scene!r} in the file of scene {scene!r}; each file holds its own scene's")
+        if e.id in seen:
+            raise _bad(path, i, "id", f"{e.id!r} appears twice; episode ids must be unique")
+        seen.add(e.id)
 
 
 def load_split(dataset_dir: str | Path, split: str) -> list[Episode]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import struct
 import zlib
-from collections import defaultdict
+from collections import defaultdict, deque
 
 from objnav_data.recording.crc import crc32_combine
 
@@ -42,27 +42,104 @@ def _record(op: int, content: bytes) -> bytes:
 
 
 class McapWriter:
-    """`register_schema`, `register_channel`, `add_message`, `flush`, `finish` on an unbuffered binary file."""
+    """`register_schema`, `register_channel`, `add_message`, `flush`, `finish` on an unbuffered binary file.
 
-    def __init__(self, file, compression: str = "", profile: str = "", library: str = "objnav") -> None:
+    With an `executor` (one worker thread, shared by the files of a recording) the bytes are
+    CRC'd, compressed and written there, off the caller's thread: `flush()` hands the chunk over
+    and returns; zlib, zstd, lz4 and `writev` release the GIL, so the caller steps the simulator
+    meanwhile. At most `max_inflight` chunks wait; `finish()` returns at once too, and `wait()`
+    (or `result()` of what finish returns) blocks until the file is whole. Errors of the worker
+    are raised in the caller at its next call. Without an executor everything runs inline.
+    """
+
+    def __init__(self, file, compression: str = "", profile: str = "", library: str = "objnav",
+                 executor=None, max_inflight: int = 2) -> None:
         if compression not in ("", "zstd", "lz4"):
             raise ValueError(f"unsupported compression {compression!r}")
         self._f = file
-        self._fd = file.fileno()
+        self._fd = file.fileno() if file is not None else None
         self.compression = compression
-        self._offset = 0
+        self._executor, self._max_inflight = executor, max_inflight
+        self._jobs: deque = deque()
+        # caller's side: what the next chunk holds, and records not written yet
+        self._pending: list = [MAGIC, _record(OP_HEADER, _str(profile) + _str(library))]
         self._schemas: list[bytes] = []  # schema records, repeated in the summary
         self._channels: list[bytes] = []
         self._chunk_parts: list = []
         self._chunk_size = 0
         self._chunk_start = self._chunk_end = None
         self._chunk_index: dict[int, list[tuple[int, int]]] = defaultdict(list)
-        self._chunk_indexes: list[bytes] = []
         self._counts: dict[int, int] = defaultdict(int)
-        self._start_time = self._end_time = None
         self._n_messages = 0
+        # writer's side (the worker thread's when there is one)
+        self._offset = 0
         self._data_crc = 0  # CRC-32 of every byte written so far, until the data end
-        self._write([MAGIC, _record(OP_HEADER, _str(profile) + _str(library))])
+        self._chunk_indexes: list[bytes] = []
+        self._start_time = self._end_time = None
+        self.bytes_written = 0
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = len(self._schemas) + 1
+        rec = _record(OP_SCHEMA, _U16.pack(sid) + _str(name) + _str(encoding) + _bytes(data))
+        self._schemas.append(rec)
+        self._pending.append(rec)
+        return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
+        cid = len(self._channels) + 1
+        rec = _record(OP_CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _str(topic) + _str(message_encoding)
+                      + _U32.pack(0))
+        self._channels.append(rec)
+        self._pending.append(rec)
+        return cid
+
+    def add_message(self, channel_id: int, log_time: int, data, publish_time: int, sequence: int = 0) -> None:
+        """Queue a message in the current chunk; `data` is any bytes-like object, not copied here
+        (nor changed by the caller until the chunk is written)."""
+        n = len(data)
+        self._chunk_index[channel_id].append((log_time, self._chunk_size))
+        head = _MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time)
+        self._chunk_parts.append(head)
+        self._chunk_parts.append(data)
+        self._chunk_size += len(head) + n
+        self._counts[channel_id] += 1
+        self._n_messages += 1
+        self._chunk_start = log_time if self._chunk_start is None else min(self._chunk_start, log_time)
+        self._chunk_end = log_time if self._chunk_end is None else max(self._chunk_end, log_time)
+
+    def flush(self) -> None:
+        """Close the current chunk and hand it, with the records before it, to be written."""
+        pending, self._pending = self._pending, []
+        chunk = None
+        if self._chunk_parts:
+            chunk = (self._chunk_parts, self._chunk_size, self._chunk_index, self._chunk_start, self._chunk_end)
+            self._chunk_parts, self._chunk_size = [], 0
+            self._chunk_start = self._chunk_end = None
+            self._chunk_index = defaultdict(list)
+        if pending or chunk:
+            self._submit(self._write_chunk, pending, chunk)
+
+    def finish(self, then=None):
+        """Last chunk, data end, summary section, footer; then `then()` (e.g. close and rename) in
+        the same order. Returns what `wait()` waits for."""
+        self.flush()
+        counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in sorted(self._counts.items()))
+        self._submit(self._write_summary, counts, self._n_messages, then)
+        return self
+
+    def wait(self) -> None:
+        """Until everything handed over is written (raises the worker's error, if any)."""
+        while self._jobs:
+            self._jobs.popleft().result()
+
+    # ----- the writer's side -----
+    def _submit(self, fn, *args) -> None:
+        if self._executor is None:
+            fn(*args)
+            return
+        self._jobs.append(self._executor.submit(fn, *args))
+        while len(self._jobs) > self._max_inflight or (self._jobs and self._jobs[0].done()):
+            self._jobs.popleft().result()
 
     def _write(self, parts: list, crc: bool = True) -> None:
         """Write `parts` in order; `crc=False` when the caller has added them to the data CRC itself."""
@@ -79,41 +156,13 @@ class McapWriter:
                 if left:
                     group = _advance(group, n)
 
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        sid = len(self._schemas) + 1
-        rec = _record(OP_SCHEMA, _U16.pack(sid) + _str(name) + _str(encoding) + _bytes(data))
-        self._schemas.append(rec)
-        self._write([rec])
-        return sid
-
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
-        cid = len(self._channels) + 1
-        rec = _record(OP_CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _str(topic) + _str(message_encoding)
-                      + _U32.pack(0))
-        self._channels.append(rec)
-        self._write([rec])
-        return cid
-
-    def add_message(self, channel_id: int, log_time: int, data, publish_time: int, sequence: int = 0) -> None:
-        """Queue a message in the current chunk; `data` is any bytes-like object, not copied here."""
-        n = len(data)
-        self._chunk_index[channel_id].append((log_time, self._chunk_size))
-        head = _MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time)
-        self._chunk_parts.append(head)
-        self._chunk_parts.append(data)
-        self._chunk_size += len(head) + n
-        self._counts[channel_id] += 1
-        self._n_messages += 1
-        self._chunk_start = log_time if self._chunk_start is None else min(self._chunk_start, log_time)
-        self._chunk_end = log_time if self._chunk_end is None else max(self._chunk_end, log_time)
-
-    def flush(self) -> None:
-        """Write the current chunk and its message indexes (nothing if it is empty)."""
-        if not self._chunk_parts:
+    def _write_chunk(self, pending: list, chunk) -> None:
+        if chunk is None:
+            self._write(pending)
             return
-        uncompressed = self._chunk_size
+        parts, uncompressed, chunk_index, t0, t1 = chunk
         if self.compression:
-            raw = b"".join(self._chunk_parts)
+            raw = b"".join(parts)
             chunk_crc = zlib.crc32(raw)
             if self.compression == "zstd":
                 import zstandard
@@ -125,54 +174,52 @@ class McapWriter:
                 body = [lz4.frame.compress(raw)]
             compressed = len(body[0])
         else:
-            body, compressed = self._chunk_parts, uncompressed
+            body, compressed = parts, uncompressed
             chunk_crc = 0
             for p in body:  # each frame byte is read once for both CRCs
                 chunk_crc = zlib.crc32(p, chunk_crc)
-        fields = (_U64.pack(self._chunk_start) + _U64.pack(self._chunk_end) + _U64.pack(uncompressed)
+        for p in pending:
+            self._data_crc = zlib.crc32(p, self._data_crc)
+        fields = (_U64.pack(t0) + _U64.pack(t1) + _U64.pack(uncompressed)
                   + _U32.pack(chunk_crc) + _str(self.compression) + _U64.pack(compressed))
-        chunk_start = self._offset
+        chunk_start = self._offset + sum(len(p) for p in pending)
         chunk_head = _REC.pack(OP_CHUNK, len(fields) + compressed) + fields
         indexes, offsets = [], {}
         pos = chunk_start + len(chunk_head) + compressed
-        for cid, entries in self._chunk_index.items():
+        for cid, entries in chunk_index.items():
             items = b"".join(_U64.pack(t) + _U64.pack(o) for t, o in entries)
             rec = _record(OP_MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(items)) + items)
             offsets[cid] = pos
             pos += len(rec)
             indexes.append(rec)
         if self.compression:
-            self._write([chunk_head, *body, *indexes])
-        else:
             crc = zlib.crc32(chunk_head, self._data_crc)
-            crc = crc32_combine(crc, chunk_crc, uncompressed)
-            for rec in indexes:
-                crc = zlib.crc32(rec, crc)
-            self._data_crc = crc
-            self._write([chunk_head, *body, *indexes], crc=False)
+            for p in body:
+                crc = zlib.crc32(p, crc)
+        else:
+            crc = crc32_combine(zlib.crc32(chunk_head, self._data_crc), chunk_crc, uncompressed)
+        for rec in indexes:
+            crc = zlib.crc32(rec, crc)
+        self._data_crc = crc
+        self._write([*pending, chunk_head, *body, *indexes], crc=False)
         chunk_length = len(chunk_head) + compressed
         index_map = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in offsets.items())
         self._chunk_indexes.append(_record(OP_CHUNK_INDEX, (
-            _U64.pack(self._chunk_start) + _U64.pack(self._chunk_end) + _U64.pack(chunk_start)
+            _U64.pack(t0) + _U64.pack(t1) + _U64.pack(chunk_start)
             + _U64.pack(chunk_length) + _U32.pack(len(index_map)) + index_map
             + _U64.pack(pos - chunk_start - chunk_length) + _str(self.compression) + _U64.pack(compressed)
             + _U64.pack(uncompressed))))
-        self._start_time = self._chunk_start if self._start_time is None else min(self._start_time, self._chunk_start)
-        self._end_time = self._chunk_end if self._end_time is None else max(self._end_time, self._chunk_end)
-        self._chunk_parts, self._chunk_size = [], 0
-        self._chunk_start = self._chunk_end = None
-        self._chunk_index = defaultdict(list)
+        self._start_time = t0 if self._start_time is None else min(self._start_time, t0)
+        self._end_time = t1 if self._end_time is None else max(self._end_time, t1)
 
-    def finish(self) -> None:
-        """Last chunk, data end, summary section (schemas, channels, statistics, chunk indexes), footer."""
-        self.flush()
+    def _write_summary(self, counts: bytes, n_messages: int, then) -> None:
         self._write([_record(OP_DATA_END, _U32.pack(self._data_crc))], crc=False)
         summary_start = self._offset
-        counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in sorted(self._counts.items()))
         stats = _record(OP_STATISTICS, (
-            _U64.pack(self._n_messages) + _U16.pack(len(self._schemas)) + _U32.pack(len(self._channels))
+            _U64.pack(n_messages) + _U16.pack(len(self._schemas)) + _U32.pack(len(self._channels))
             + _U32.pack(0) + _U32.pack(0) + _U32.pack(len(self._chunk_indexes))
-            + _U64.pack(self._start_time or 0) + _U64.pack(self._end_time or 0) + _U32.pack(len(counts)) + counts))
+            + _U64.pack(self._start_time or 0) + _U64.pack(self._end_time or 0) + _U32.pack(len(counts))
+            + counts))
         groups = [(OP_SCHEMA, self._schemas), (OP_CHANNEL, self._channels), (OP_STATISTICS, [stats]),
                   (OP_CHUNK_INDEX, self._chunk_indexes)]
         parts, offsets, pos = [], [], summary_start
@@ -188,7 +235,10 @@ class McapWriter:
         crc = zlib.crc32(b"".join(parts) + footer_head)
         parts.append(footer_head + _U32.pack(crc))
         parts.append(MAGIC)
-        self._write(parts)
+        self._write(parts, crc=False)
+        self.bytes_written = self._offset
+        if then is not None:
+            then()
 
 
 def _advance(parts: list, n: int) -> list:

@@ -109,8 +109,10 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
             row = writer.finished(episode)
             rows.append(row)
             if queue is not None:
-                queue.put((row["steps"], row["success"], row["spl"], row["bytes"]))
+                queue.put((row["steps"], row["success"], row["spl"]))
+        writer.drain()  # every file written, every row's bytes known
     finally:
+        writer.shutdown()
         env.close()
     return rows
 
@@ -161,8 +163,17 @@ def refuse_existing(out: Path) -> None:
 
 
 def _record(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress) -> dict:
+    if progress is None:
+        progress = _progress_printer(len(plan))
+        try:
+            return _record_with(config, env_cfg, plan, progress)
+        finally:
+            progress.end_line()  # an error message starts on a line of its own
+    return _record_with(config, env_cfg, plan, progress)
+
+
+def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress) -> dict:
     t0 = time.perf_counter()
-    progress = progress or _progress_printer(len(plan))
     if config.workers == 1:
         queue = _Callback(progress)
         rows = _worker(config, env_cfg, plan, queue)
@@ -205,9 +216,9 @@ class _Callback:
 
 
 def _progress_printer(total: int):
-    state = {"n": 0, "steps": 0, "succ": 0, "t0": None, "last": 0.0}
+    state = {"n": 0, "steps": 0, "succ": 0, "t0": None, "last": 0.0, "open": False}
 
-    def update(steps: int | None, success: bool = False, spl: float = 0.0, nbytes: int = 0) -> None:
+    def update(steps: int | None, success: bool = False, spl: float = 0.0) -> None:
         if steps is None:  # a worker is ready
             state["t0"] = state["t0"] or time.perf_counter()
             return
@@ -221,7 +232,14 @@ def _progress_printer(total: int):
             print(f"\rrecording: {state['n']}/{total} episodes, {state['steps']} steps, {rate:,.0f} steps/s, "
                   f"success {state['succ'] / state['n']:.2f}", end="\n" if state["n"] == total else "",
                   file=sys.stderr, flush=True)
+            state["open"] = state["n"] != total
 
+    def end_line() -> None:
+        if state["open"]:
+            print(file=sys.stderr, flush=True)
+            state["open"] = False
+
+    update.end_line = end_line
     return update
 
 

@@ -23,6 +23,7 @@ import math
 import os
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -53,6 +54,7 @@ class RecorderOptions:
     compression: str = "none"  # MCAP chunk compression: none | zstd | lz4
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
+    background: bool = True  # CRCs, compression and writes on a writer thread, off the stepping one
 
     def __post_init__(self) -> None:
         if self.image_codec not in IMAGE_CODECS:
@@ -141,7 +143,7 @@ class EpisodeWriter:
     """One episode's MCAP file; `step()` after every env step, done when it returns True."""
 
     def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
-                 policy: str, options: RecorderOptions, seed: int = 0) -> None:
+                 policy: str, options: RecorderOptions, seed: int = 0, executor=None) -> None:
         if not isinstance(start, EpisodeStart) or not isinstance(first, StepRecord):
             raise ObjnavError("recording needs an ObjectNavEnv's reset records (info['episode_start'] and "
                               "info['record'])")
@@ -151,7 +153,9 @@ class EpisodeWriter:
         self.final = directory / f"{record_id}.mcap"
         self.part = directory / f".{record_id}.mcap.part"
         self._file = open(self.part, "wb", buffering=0)
-        self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression])  # chunks cut by flush()
+        self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression],  # chunks cut by flush()
+                             executor=executor)
+        self.bytes: int | None = None  # the finished file's size, once it is written
         self._channels: dict[str, int] = {}
         self.t = 0
         g = start.grid
@@ -293,14 +297,27 @@ class EpisodeWriter:
                                      cells_visited=record.cells_visited, target_seen=record.target_seen)
         self._put("/objnav/summary", summary, t_ns)
         self.summary = summary
-        self._w.finish()
+        self._w.finish(then=self._close)
+
+    def _close(self) -> None:
+        """After the footer (on the writer thread, when there is one): the file is whole; name it."""
         self._file.close()
         os.replace(self.part, self.final)
+        self.bytes = self._w.bytes_written
+
+    def wait(self) -> None:
+        """Until the file is written (at once without a writer thread)."""
+        try:
+            self._w.wait()
+        except OSError as exc:
+            raise ObjnavError(f"{self.part}: cannot be written ({exc.strerror or exc}); the finished episodes are "
+                              "kept (free space, then objnav-data repair)") from None
 
     def abort(self) -> None:
         """Leave the file as a truncated `.part` (what a crash would leave), flushed."""
         try:
             self._w.flush()
+            self._w.wait()
             self._file.close()
         except (OSError, ValueError):
             pass
@@ -312,7 +329,7 @@ class EpisodeWriter:
                 "backend": self.start.config.sim, "steps": m.steps, "success": m.success, "spl": m.spl,
                 "path_length": m.path_length, "shortest_path_length": ep.shortest_path_length,
                 "return_total": m.return_total, "ended_by": m.ended_by, "status": "complete",
-                "file": f"episodes/{self.final.name}", "bytes": self.final.stat().st_size}
+                "file": f"episodes/{self.final.name}", "bytes": self.bytes}  # bytes: None until written
 
 
 class RecordingWriter:
@@ -335,6 +352,8 @@ class RecordingWriter:
         self.options, self.prefix, self.index_every = options, prefix, index_every
         self.rows: list[dict] = []
         self.bytes = 0
+        self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
+        self._executor = ThreadPoolExecutor(1, thread_name_prefix="objnav-writer") if options.background else None
         self._seq = 0
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
             meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
@@ -349,21 +368,40 @@ class RecordingWriter:
         seq = self._seq if seq is None else seq
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
-        return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed)
+        return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed,
+                             executor=self._executor)
 
     def finished(self, episode: EpisodeWriter) -> dict:
+        """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
         row = episode.index_row()
         self.rows.append(row)
-        self.bytes += row["bytes"]
+        self._writing.append((episode, row))
         if self.index_every and len(self.rows) % self.index_every == 0:
+            self.drain()
             write_index(self.directory, self.rows)
         return row
 
+    def drain(self) -> None:
+        """Until every finished episode is written (its file renamed, its row's bytes known)."""
+        while self._writing:
+            episode, row = self._writing.pop(0)
+            episode.wait()
+            row["bytes"] = episode.bytes
+            self.bytes += episode.bytes
+
     def close(self) -> Path:
         try:
+            self.drain()
             return write_index(self.directory, self.rows)
         finally:
-            self.release()
+            self.shutdown()
+
+    def shutdown(self) -> None:
+        """Stop the writer thread (after what it holds is written) and release the lock."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+        self.release()
 
     def release(self) -> None:
         """Let another writer have the recording (`close()` does this too)."""
