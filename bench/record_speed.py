@@ -1,95 +1,138 @@
-"""Recorder figures: overhead over unrecorded rollouts, replay read speed, bytes per step, flatness.
+"""Recording cost, in the regimes training meets, with Minari's DataCollector in the same run.
 
-Run: .venv/bin/python bench/record_speed.py [--episodes 20] [--flat 1000]
-- overhead: wall time of N expert episodes at 224x224 recorded (raw frames) against the same
-  episodes (same noise seeds) unrecorded (target: under 10% more);
-- read: decoded steps/s (frames and scalars) from that recording, one core (target >= 10,000);
-- bytes per step for raw, PNG and JPEG frames;
-- flat: time to write an episode early and late in a long recording (episode 10 against 1,000).
+Run: .venv/bin/python bench/record_speed.py [--rounds 3] [--long 12] [--short 200]
+
+For 224x224 and 64x64 frames, long episodes (the expert, ~30-250 steps) and short ones (a
+random policy, ~5 steps: most episodes early in training), the same env, actions and reset seeds:
+- overhead of `RecordingWriter` (raw frames, CRCs on; chunks uncompressed, zstd, zstd with the
+  writer thread) and of Minari's `DataCollector` (Arrow storage; its dataset written at the end
+  included; needs `pip install "minari[create]"`) over the bare env loop, in %,
+  median over `--rounds` interleaved rounds (this VM's speed moves by a third between runs);
+- reading back: steps/s decoded (frames and scalars) by the project's reader and by Minari;
+- size and cost per step of the frame codecs and chunk compressions (raw/none, raw/zstd, raw/lz4,
+  png, jpeg), for choosing the default.
+Prints, never asserts. Target: overhead under 10% at 224x224 raw in both regimes.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import statistics
 import tempfile
 import time
+import warnings
 from pathlib import Path
-
-import numpy as np
 
 from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy, RandomPolicy
-from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 from objnav_data.recording.reader import Recording
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 
 
-def rollouts(env, n: int, writer: RecordingWriter | None, policy_factory=ExpertPolicy) -> tuple[float, int, list]:
-    steps, times = 0, []
-    t0 = time.perf_counter()
+def loop(env, n: int, policy: str, writer: RecordingWriter | None = None) -> int:
+    steps = 0
     for k in range(n):
-        policy = policy_factory()
+        pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
         obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
-        e0 = time.perf_counter()
-        ep = writer.begin(info["episode_start"], obs, info["record"], policy="expert", seq=k) if writer else None
+        ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k) if writer else None
         done = False
         while not done:
-            a = policy(env)
-            obs, r, term, trunc, info = env.step(a)
+            a = pi(env)
+            obs, _, term, trunc, info = env.step(a)
             steps += 1
             if ep is not None:
                 ep.step(a, obs, info["record"], info.get("episode_end"))
             done = term or trunc
-        if writer:
+        if writer is not None:
             writer.finished(ep)
-        times.append(time.perf_counter() - e0)
-    return time.perf_counter() - t0, steps, times
+    return steps
+
+
+def minari_loop(env, n: int, policy: str, root: Path, tag: str) -> None:
+    import minari
+
+    collector = minari.DataCollector(env, record_infos=False, data_format="arrow")
+    for k in range(n):
+        pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
+        collector.reset(options={"episode_index": k, "noise_seed": k})
+        done = False
+        while not done:
+            _, _, term, trunc, _ = collector.step(pi(env))
+            done = term or trunc
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        collector.create_dataset(f"bench/{tag}-v0", algorithm_name=policy, author="bench")
+
+
+def timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=size, height=size,
+                   order="sequential")
+    steps = loop(env, n, policy)  # warm-up, and the step count
+    modes = {"none": RecorderOptions("raw", compression="none"), "zstd": RecorderOptions("raw", compression="zstd"),
+             "zstd+thread": RecorderOptions("raw", compression="zstd", background=True)}
+    t = {"bare": [], **{m: [] for m in modes}, "minari": []}
+    for r in range(rounds):  # interleaved: every side sees the same machine weather
+        t["bare"].append(timed(lambda: loop(env, n, policy)))
+        for mode, options in modes.items():
+            w = RecordingWriter(tmp / f"{size}{policy}{mode}{r}", options)
+            t[mode].append(timed(lambda: (loop(env, n, policy, w), w.close())))
+        t["minari"].append(timed(lambda: minari_loop(env, n, policy, tmp / "minari", f"{size}{policy}{r}")))
+    bare = statistics.median(t["bare"])
+    over = {k: 100 * (statistics.median(v) / bare - 1) for k, v in t.items() if k != "bare"}
+    print(f"{size}x{size} {policy:<6} ({n} episodes, {steps} steps, {steps / n:.0f} per episode): bare "
+          f"{bare / steps * 1e6:.0f} us/step; recorded raw frames, chunks uncompressed {over['none']:+.0f}%, zstd "
+          f"{over['zstd']:+.0f}%, zstd with the writer thread {over['zstd+thread']:+.0f}%; Minari DataCollector "
+          f"(arrow) {over['minari']:+.0f}%  (median of {rounds})")
+    # reading back, both
+    import minari
+
+    rec = Recording(tmp / f"{size}{policy}zstd0")
+    ours = min(timed(lambda: sum(len(ep.steps["step"]) for ep in rec.episodes())) for _ in range(rounds))
+    os.environ["MINARI_DATASETS_PATH"] = str(tmp / "minari")
+    ds = minari.load_dataset(f"bench/{size}{policy}0-v0")
+    theirs = min(timed(lambda: sum(len(ep.actions) + 1 for ep in ds.iterate_episodes())) for _ in range(rounds))
+    n_read = sum(len(ep.steps["step"]) for ep in rec.episodes(frames=False))
+    print(f"    read back: objnav reader {n_read / ours:,.0f} steps/s, Minari {n_read / theirs:,.0f} steps/s")
+    env.close()
+
+
+def codecs(tmp: Path) -> None:
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=224, height=224,
+                   order="sequential")
+    for codec, compression in (("raw", "none"), ("raw", "zstd"), ("raw", "lz4"), ("png", "none"), ("jpeg", "none")):
+        w = RecordingWriter(tmp / f"c{codec}{compression}", RecorderOptions(codec, compression=compression))
+        dt = timed(lambda: (loop(env, 6, "expert", w), w.close()))
+        steps = sum(r["steps"] + 1 for r in w.rows)
+        rec = Recording(tmp / f"c{codec}{compression}")
+        read = timed(lambda: sum(len(ep.steps["step"]) for ep in rec.episodes()))
+        lossless = "lossless" if codec != "jpeg" else "lossy"
+        print(f"  {codec:>4} frames, {compression:>4} chunks: {w.bytes / steps / 1e3:6.1f} kB/step, write "
+              f"{dt / steps * 1e6:5.0f} us/step (env included), read {steps / read:7,.0f} steps/s ({lossless})")
+    env.close()
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--flat", type=int, default=1000)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--long", type=int, default=12, help="expert episodes per round")
+    ap.add_argument("--short", type=int, default=200, help="random-policy episodes per round")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="objnav-bench-"))
     try:
-        env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=224, height=224,
-                       order="sequential")
-        rollouts(env, 2, None)  # warm-up
-        plain_runs, recorded_runs = [], []
-        for rep in range(3):  # alternate, best of three each: this machine's timings are noisy
-            plain, steps, _ = rollouts(env, args.episodes, None)
-            writer = RecordingWriter(tmp / f"raw{rep}", RecorderOptions("raw"))
-            recorded, _, _ = rollouts(env, args.episodes, writer)
-            writer.close()
-            plain_runs.append(plain)
-            recorded_runs.append(recorded)
-        plain, recorded = min(plain_runs), min(recorded_runs)
-        print(f"overhead: {args.episodes} expert episodes, {steps} steps at 224x224: unrecorded {plain:.2f} s, "
-              f"recorded (raw) {recorded:.2f} s -> {100 * (recorded / plain - 1):+.1f}% (target < 10%; best of 3)")
-        rec = Recording(tmp / "raw0")
-        reads = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            n = sum(len(ep.steps["step"]) for ep in rec.episodes())
-            reads.append(time.perf_counter() - t0)
-        dt = min(reads)
-        print(f"read: {n} steps (frames + scalars) in {dt:.2f} s -> {n / dt:,.0f} steps/s (target >= 10,000; "
-              "best of 3)")
-        for codec in ("raw", "png", "jpeg"):
-            w = RecordingWriter(tmp / codec if codec != "raw" else tmp / "raw2", RecorderOptions(codec))
-            _, s, _ = rollouts(env, 5, w)
-            w.close()
-            print(f"bytes/step {codec:>4}: {w.bytes / s / 1e3:7.1f} kB  ({w.bytes / 1e6:.1f} MB for {s} steps)")
-        small = make_env(split="val", procedural_scenes=1, episodes_per_scene=24, width=64, height=64,
-                         max_steps=20, order="sequential")
-        w = RecordingWriter(tmp / "flat", RecorderOptions("raw"), index_every=100)
-        _, _, times = rollouts(small, args.flat, w, policy_factory=lambda: RandomPolicy(0))
-        w.close()
-        w_ = max(10, args.flat // 10)
-        early, late = np.median(times[10:10 + w_]) * 1e3, np.median(times[-w_:]) * 1e3
-        print(f"flat: {args.flat} short episodes (64x64, <= 20 steps): median episode time {early:.2f} ms over "
-              f"episodes 10-{10 + w_}, {late:.2f} ms over the last {w_} ({100 * (late / early - 1):+.0f}%)")
+        for size in (224, 64):
+            regime(size, "expert", args.long, args.rounds, tmp)
+            regime(size, "random", args.short, args.rounds, tmp)
+        print("codecs at 224x224 (expert episodes):")
+        codecs(tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

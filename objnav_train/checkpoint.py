@@ -62,3 +62,17 @@ def init_from(agent: ObjectNavAgent, target: str, encoder_only: bool = False) ->
     except RuntimeError as exc:
         raise ObjnavError(f"{flag} {target}: its {'encoder' if encoder_only else 'agent'} does not fit this "
                           f"run's model {agent.cfg.name!r} ({str(exc).splitlines()[0]})") from None
+
+
+def load_agent(target: str | Path):
+    """(agent, its run's config, the checkpoint file) of a run directory or a .pt file."""
+    from .config import config_from_dict
+    from .models import agent_from_meta
+
+    path = checkpoint_path(target)
+    if not path.exists():
+        raise ObjnavError(f"{target}: no checkpoint (checkpoints/best.pt or latest.pt)")
+    state = load(path, "eval")
+    agent = agent_from_meta(state["model"])  # the weights come from the checkpoint
+    agent.load_state_dict(state["agent"])
+    return agent, config_from_dict(state["config"]), path

@@ -16,7 +16,8 @@ from objnav_data.output_paths import output_dir
 from objnav_data.recording.rollouts import refuse_existing
 from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, with_settings
 
-from .config import TrainConfig, config_from_dict, load_config
+from .checkpoint import load_agent
+from .config import TrainConfig, load_config
 
 FLAGS = [
     Flag("--source", ("source",), "live or replay"),
@@ -99,20 +100,6 @@ def run_train(argv: list[str]) -> int:
     return 0
 
 
-def load_agent(target: Path):
-    """(agent, its run's config, the checkpoint file) of a run directory or a .pt file."""
-    from . import checkpoint
-    from .models import agent_from_meta
-
-    path = checkpoint.checkpoint_path(target)
-    if not path.exists():
-        raise ObjnavError(f"{target}: no checkpoint (checkpoints/best.pt or latest.pt)")
-    state = checkpoint.load(path, "eval")
-    agent = agent_from_meta(state["model"])  # the weights come from the checkpoint
-    agent.load_state_dict(state["agent"])
-    return agent, config_from_dict(state["config"]), path
-
-
 def eval_parser() -> OneLineParser:
     p = OneLineParser(prog="objnav-train eval")
     p.add_argument("target", type=Path, help="a run directory (its best checkpoint, else latest) or a .pt file")
@@ -184,7 +171,37 @@ def run_features(argv: list[str]) -> int:
     return 0
 
 
-SUBCOMMANDS = {"eval": run_eval, "plot": run_plot, "features": run_features}
+def run_study_cli(argv: list[str]) -> int:
+    from .study import STUDY_SCHEMES, StudySettings, format_table, run_study
+
+    p = OneLineParser(prog="objnav-train study", description="every reward scheme x seed on one task at an equal "
+                      "budget, resumable run by run; tables with 95%% confidence intervals, curves, trajectories")
+    p.add_argument("config", type=Path, help="the task's TrainConfig YAML (its reward scheme is replaced per run)")
+    p.add_argument("--out", type=Path, required=True, help="the study directory (re-run the command to continue)")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--schemes", default=",".join(STUDY_SCHEMES), help="comma-separated reward schemes")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
+    p.add_argument("--until-update", type=int, help="stop the first unfinished run at this update (continue "
+                                                    "later with the same command)")
+    p.add_argument("--train-episodes", type=int, default=200, help="train episodes evaluated for the gap")
+    p.add_argument("--trajectories", type=int, default=4, help="val episodes drawn per scheme")
+    a = p.parse_args(argv)
+    if a.until_update is not None and a.until_update < 1:
+        raise ObjnavError(f"--until-update {a.until_update}: must be at least 1")
+    for flag, value in (("--train-episodes", a.train_episodes), ("--trajectories", a.trajectories)):
+        if value < 1:
+            raise ObjnavError(f"{flag} {value}: must be at least 1")
+    base = with_settings(load_config(a.config), a.set, [])
+    output_dir(a.out, "--out")
+    settings = StudySettings(out=str(a.out), schemes=tuple(s.strip() for s in a.schemes.split(",") if s.strip()),
+                             seeds=a.seeds, train_episodes=a.train_episodes, trajectories=a.trajectories)
+    result = run_study(base, settings, until_update=a.until_update)
+    if result:
+        print(format_table(result["rows"]))
+    return 0
+
+
+SUBCOMMANDS = {"eval": run_eval, "plot": run_plot, "features": run_features, "study": run_study_cli}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,8 @@ def spread_indices(total: int, n: int | None) -> list[int]:
 
 
 def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed: int = 0, greedy: bool = False,
-                   record: str | None = None, log=None) -> dict:
+                   record: str | None = None, log=None, indices: list[int] | None = None,
+                   policy_name: str = "ppo-eval") -> dict:
     """Run the agent over the env's episodes (all of them, or `episodes` of them spread evenly).
 
     Episode sets are grouped by scene, so a subset is taken at even spacing over the whole set, never
@@ -34,7 +35,7 @@ def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed:
     """
     env = make_env(env_cfg)
     gen = torch.Generator().manual_seed(seed)
-    indices = spread_indices(len(env.episodes), episodes)
+    indices = spread_indices(len(env.episodes), episodes) if indices is None else list(indices)
     n = len(indices)
     writer = None
     if record:
@@ -48,7 +49,7 @@ def evaluate_agent(agent, env_cfg: EnvConfig, episodes: int | None = None, seed:
         with torch.no_grad():
             for k, index in enumerate(indices):
                 obs, info = env.reset(options={"episode_index": index, "noise_seed": seed + index})
-                ep = writer.begin(info["episode_start"], obs, info["record"], policy="ppo-eval", seq=k) if writer else None
+                ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy_name, seq=k) if writer else None
                 start_geo = info["geodesic_distance"]
                 hidden = agent.initial_hidden(1)
                 done = False

@@ -42,7 +42,7 @@ class RecordConfig:
     seed: int = 0
     scenes: str = "procedural"  # procedural (generated on the fly, or env.dataset_dir) | robothor-2021
     image_codec: str = "raw"  # raw | png | jpeg
-    compression: str = "none"  # MCAP chunk compression: none | zstd | lz4
+    compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     env: EnvConfig = field(default_factory=lambda: EnvConfig(split="val", order="sequential"))
 

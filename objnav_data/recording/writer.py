@@ -51,10 +51,10 @@ COMPRESSIONS = {"none": "", "zstd": "zstd", "lz4": "lz4"}
 class RecorderOptions:
     image_codec: str = "raw"  # raw | png | jpeg
     jpeg_quality: int = 90
-    compression: str = "none"  # MCAP chunk compression: none | zstd | lz4
+    compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
-    background: bool = True  # CRCs, compression and writes on a writer thread, off the stepping one
+    background: bool = False  # CRCs, compression and writes on a writer thread (measured: bench/record_speed.py)
 
     def __post_init__(self) -> None:
         if self.image_codec not in IMAGE_CODECS:

@@ -84,7 +84,7 @@ def _put_block(geo, col, k, n, t0, t1, top, mat, face, px, pz, dx, dz, palette):
          palette[mat, 0, 2] * lit, palette[mat, 1, 0], palette[mat, 1, 1], palette[mat, 1, 2], 1.0)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", nogil=True)  # nogil: a recorder's writer thread runs meanwhile
 def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling, prims, palette,
               geo, col, ev_n, ray_dir, t_wall):
     """For each azimuth, the intervals of floor distance where the ray passes a block or primitive,
@@ -176,7 +176,7 @@ def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling,
             ev_n[k] = n + 1
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
+@numba.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def shade(bin_of_pixel, slope, depth_factor, plane_t, plane_kind, px, pz, cam_y, ray_dir, ceiling,
           geo, col, ev_n, ftex, gox, goz, rgb, depth):
     """Colour (and z-depth) of every pixel from the per-azimuth interval lists."""

@@ -1,0 +1,351 @@
+"""The reward-scheme study: every scheme x seed trained at an equal env-step budget on one task,
+each run's best checkpoint evaluated on the task's whole val set, and the comparison as tables
+(mean and 95% confidence interval over seeds), learning curves and trajectory figures.
+
+`objnav-train study CONFIG --out DIR [--seeds 3] [--schemes a,b,...]`. Resumable run by run: a run
+with `done.json` is skipped, a cut one continues from its last checkpoint (the exact resume of
+`objnav-train --resume`), and evaluations are cached per checkpoint. Outputs under DIR:
+`runs/SCHEME/seedK/` (each run), `table.csv|parquet` (per scheme), `by_difficulty.csv`,
+`by_distance.csv`, `learning_curves.png`, `success_vs_distance.png`, `trajectories.png` and
+`trajectories.rrd` (each scheme's best agent on the same val episodes), `study.json`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from objnav_data.dataset.task import DIFFICULTIES
+from objnav_data.env import make_env
+from objnav_data.env.policies import RandomPolicy
+from objnav_data.env.rewards import SCHEMES, reward_config
+from objnav_data.errors import ObjnavError
+
+from .config import TrainConfig
+
+STUDY_SCHEMES = ("sparse", "baseline", "explore-till-seen-delta", "explore-till-seen-count", "rnd-till-seen",
+                 "ngu-till-seen")
+# Student's t, 97.5% quantile, by degrees of freedom (two-sided 95% interval of a mean)
+_T975 = {1: 12.706205, 2: 4.302653, 3: 3.182446, 4: 2.776445, 5: 2.570582, 6: 2.446912, 7: 2.364624,
+         8: 2.306004, 9: 2.262157, 10: 2.228139, 12: 2.178813, 15: 2.131450, 20: 2.085963, 30: 2.042272}
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """What the study adds to the task's TrainConfig."""
+
+    out: str
+    schemes: tuple[str, ...] = STUDY_SCHEMES
+    seeds: int = 3
+    train_episodes: int = 200  # train-split episodes evaluated for the generalisation gap
+    trajectories: int = 4  # val episodes shown for each scheme's best agent
+    random_repeats: int = 5  # passes of the uniform random policy over the val set (its baseline)
+
+    def __post_init__(self) -> None:
+        bad = [s for s in self.schemes if s not in SCHEMES]
+        if bad:
+            raise ObjnavError(f"--schemes: unknown {', '.join(bad)}; known: {', '.join(SCHEMES)}")
+        if not self.schemes:
+            raise ObjnavError("--schemes: give at least one scheme")
+        if not 1 <= self.seeds <= 100:
+            raise ObjnavError(f"--seeds must be from 1 to 100, got {self.seeds}")
+
+
+def t_quantile(df: int) -> float:
+    """Student's t 97.5% quantile (df >= 1); between tabulated values the next smaller df's (wider)."""
+    if df < 1:
+        return math.nan
+    keys = [k for k in sorted(_T975) if k <= df]
+    return _T975[keys[-1]] if df <= 30 else 1.959964
+
+
+def mean_ci(values) -> tuple[float, float, float]:
+    """(mean, low, high): the mean over seeds with its two-sided 95% t interval (NaN bounds for one seed)."""
+    v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=np.float64)
+    if len(v) == 0:
+        return math.nan, math.nan, math.nan
+    m = float(v.mean())
+    if len(v) < 2:
+        return m, math.nan, math.nan
+    half = t_quantile(len(v) - 1) * float(v.std(ddof=1)) / math.sqrt(len(v))
+    return m, m - half, m + half
+
+
+def run_config(base: TrainConfig, settings: StudySettings, scheme: str, seed: int) -> TrainConfig:
+    out = Path(settings.out) / "runs" / scheme / f"seed{seed}"
+    return replace(base, out=str(out), seed=base.seed + seed, env=replace(base.env, reward=reward_config(scheme)))
+
+
+def run_all(base: TrainConfig, settings: StudySettings, log=print, until_update: int | None = None) -> bool:
+    """Train every run not done yet; True when all are done. With `until_update`, the first run that
+    is not done stops at that update and the study stops there (an interruption, for tests)."""
+    from .run import train
+
+    runs = [(s, k) for s in settings.schemes for k in range(settings.seeds)]
+    for n, (scheme, seed) in enumerate(runs, 1):
+        cfg = run_config(base, settings, scheme, seed)
+        run = Path(cfg.out)
+        if (run / "done.json").exists():
+            log(f"[{n}/{len(runs)}] {scheme} seed {seed}: done")
+            continue
+        resume = (run / "checkpoints" / "latest.pt").exists()
+        log(f"[{n}/{len(runs)}] {scheme} seed {seed}: {'resuming' if resume else 'training'} -> {run}")
+        result = train(cfg, resume=resume, log=lambda line: log(f"  {line}"), until_update=until_update)
+        if result["updates"] >= cfg.n_updates:
+            (run / "done.json").write_text(json.dumps({"updates": result["updates"],
+                                                       "env_steps": result["env_steps"]}))
+        elif until_update is not None:
+            return False
+    return True
+
+
+def _checkpoint(run: Path) -> Path:
+    best = run / "checkpoints" / "best.pt"
+    return best if best.exists() else run / "checkpoints" / "latest.pt"
+
+
+def evaluate_run(run: Path, split: str, episodes: int | None) -> list[dict]:
+    """The run's best checkpoint on `split` (cached beside the run, keyed by the checkpoint's bytes)."""
+    from .checkpoint import load_agent
+    from .evaluate import evaluate_agent
+
+    ckpt = _checkpoint(run)
+    key = f"{ckpt.name}:{ckpt.stat().st_size}:{ckpt.stat().st_mtime_ns}:{episodes}"
+    cache = run / f"study_eval_{split}.parquet"
+    if cache.exists():
+        table = pq.read_table(cache)
+        if (table.schema.metadata or {}).get(b"key", b"").decode() == key:
+            return table.to_pylist()
+    agent, cfg, _ = load_agent(ckpt)
+    rows = evaluate_agent(agent, cfg.val_env(split), episodes=episodes, seed=cfg.seed + 777)["rows"]
+    table = pa.Table.from_pylist(rows).replace_schema_metadata({"key": key})
+    pq.write_table(table, cache)
+    return rows
+
+
+def random_baseline(base: TrainConfig, repeats: int) -> list[dict]:
+    """The uniform random policy over the task's whole val set, `repeats` passes with other seeds."""
+    env = make_env(base.val_env("val"))
+    rows = []
+    try:
+        for r in range(repeats):
+            policy = RandomPolicy(1000 + r)
+            for index in range(len(env.episodes)):
+                _, info = env.reset(options={"episode_index": index, "noise_seed": 7919 * r + index})
+                done = False
+                while not done:
+                    _, _, term, trunc, info = env.step(policy(env))
+                    done = term or trunc
+                rows.append({"success": bool(info["success"]), "spl": float(info["spl"]),
+                             "difficulty": info["difficulty"]})
+    finally:
+        env.close()
+    return rows
+
+
+def _mean(rows: list[dict], key: str, where=None) -> float:
+    sel = [r[key] for r in rows if where is None or where(r)]
+    return float(np.mean(sel)) if sel else math.nan
+
+
+def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
+    """`per_run[(scheme, seed)] = {"val": rows, "train": rows}` -> the study's tables."""
+    schemes = list(dict.fromkeys(s for s, _ in per_run))
+    main, diff = [], []
+    for s in schemes:
+        runs = [v for (sc, _), v in per_run.items() if sc == s]
+        row = {"scheme": s, "seeds": len(runs)}
+        for metric in ("success", "spl"):
+            val = [_mean(r["val"], metric) for r in runs]
+            train = [_mean(r["train"], metric) for r in runs]
+            for name, values in ((f"val_{metric}", val), (f"train_{metric}", train),
+                                 (f"gap_{metric}", [a - b for a, b in zip(train, val)])):
+                m, lo, hi = mean_ci(values)
+                row.update({name: m, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
+            row[f"val_{metric}_per_seed"] = json.dumps([round(v, 4) for v in val])
+        row["val_episodes"] = len(runs[0]["val"])
+        main.append(row)
+        for d in DIFFICULTIES:
+            r = {"scheme": s, "difficulty": d}
+            for metric in ("success", "spl"):
+                m, lo, hi = mean_ci([_mean(x["val"], metric, lambda e: e["difficulty"] == d) for x in runs])
+                r.update({f"val_{metric}": m, f"val_{metric}_ci_low": lo, f"val_{metric}_ci_high": hi})
+            r["episodes"] = sum(1 for e in runs[0]["val"] if e["difficulty"] == d)
+            diff.append(r)
+    rnd = {"scheme": "random (uniform)", "seeds": 0, "val_episodes": len(random_rows),
+           "val_success": _mean(random_rows, "success"), "val_spl": _mean(random_rows, "spl")}
+    main.append({k: rnd.get(k) for k in main[0]} if main else rnd)
+    # success against start distance: bins over the val starts, pooled over seeds
+    starts = np.array([e["start_geodesic"] for v in per_run.values() for e in v["val"]], dtype=float)
+    finite = starts[np.isfinite(starts)]
+    edges = np.linspace(0.0, float(finite.max()) + 1e-9, 7) if len(finite) else np.array([0.0, 1.0])
+    dist = []
+    for s in schemes:
+        rows = [e for (sc, _), v in per_run.items() if sc == s for e in v["val"]]
+        g = np.array([e["start_geodesic"] for e in rows], dtype=float)
+        for a, b in zip(edges[:-1], edges[1:]):
+            sel = [e for e, x in zip(rows, g) if a <= x < b]
+            dist.append({"scheme": s, "distance_low": float(a), "distance_high": float(b), "episodes": len(sel),
+                         "success": _mean(sel, "success"), "spl": _mean(sel, "spl")})
+    return {"table": pa.Table.from_pylist(main), "by_difficulty": pa.Table.from_pylist(diff),
+            "by_distance": pa.Table.from_pylist(dist)}
+
+
+def learning_curves(settings: StudySettings, out: Path, window: int = 64) -> Path:
+    """Training success and SPL of every scheme: per seed a rolling mean, the band over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .plots import rolling
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), constrained_layout=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for c, scheme in enumerate(settings.schemes):
+        for ax, key in zip(axes, ("success", "spl")):
+            curves = []
+            for seed in range(settings.seeds):
+                metrics = Path(settings.out) / "runs" / scheme / f"seed{seed}" / "metrics.parquet"
+                if not metrics.exists():
+                    continue
+                m = pq.read_table(metrics).to_pydict()
+                if key not in m:
+                    continue
+                x = np.array(m["env_steps"], dtype=float)
+                y, _ = rolling(np.array(m[key], dtype=float), window)
+                curves.append((x, y))
+                ax.plot(x, y, color=colours[c % len(colours)], alpha=0.25, lw=0.8)
+            if not curves:
+                continue
+            n = min(len(x) for x, _ in curves)
+            x = curves[0][0][:n]
+            ys = np.stack([y[:n] for _, y in curves])
+            ax.plot(x, np.nanmean(ys, 0), color=colours[c % len(colours)], lw=2, label=f"{scheme} ({len(curves)} seeds)")
+            ax.fill_between(x, np.nanmin(ys, 0), np.nanmax(ys, 0), color=colours[c % len(colours)], alpha=0.15)
+    for ax, key in zip(axes, ("training success", "training SPL")):
+        ax.set_title(f"{key} ({window}-update rolling mean per seed; band: range over seeds)")
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    path = out / "learning_curves.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def distance_figure(dist: pa.Table, random_success: float, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    rows = dist.to_pylist()
+    for scheme in dict.fromkeys(r["scheme"] for r in rows):
+        sel = [r for r in rows if r["scheme"] == scheme and r["episodes"]]
+        ax.plot([(r["distance_low"] + r["distance_high"]) / 2 for r in sel], [r["success"] for r in sel], "o-",
+                label=scheme)
+    ax.axhline(random_success, color="grey", ls="--", label=f"uniform random ({random_success:.3f})")
+    ax.set_xlabel("start's geodesic distance to the nearest goal cell (m)")
+    ax.set_ylabel("val success (pooled over seeds)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path = out / "success_vs_distance.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def trajectories(base: TrainConfig, settings: StudySettings, best: dict[str, Path], out: Path) -> list[Path]:
+    """Each scheme's best agent on the same val episodes: recorded, drawn side by side, one .rrd."""
+    import shutil
+    import subprocess
+    import sys
+
+    from objnav_data.recording.reader import Recording
+
+    from .checkpoint import load_agent
+    from .evaluate import evaluate_agent, spread_indices
+
+    n_val = len(make_env(base.val_env("val")).episodes)
+    picks = spread_indices(n_val, settings.trajectories)
+    folder = out / "trajectories"
+    shutil.rmtree(folder, ignore_errors=True)
+    files = []
+    for scheme, run in best.items():
+        agent, cfg, _ = load_agent(_checkpoint(run))
+        rec = folder / scheme
+        evaluate_agent(agent, cfg.val_env("val"), indices=picks, seed=cfg.seed + 777, record=str(rec),
+                       policy_name=scheme)
+        files += [str(rec / row["file"]) for row in Recording(rec).index.to_pylist()]
+    png, rrd = out / "trajectories.png", out / "trajectories.rrd"
+    # drawn by objnav-view itself (the viewer sits above the trainer: called, not imported)
+    done = subprocess.run([sys.executable, "-m", "viewers.cli", *files, "--png", str(png), "--save", str(rrd)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ObjnavError(f"objnav-view could not draw the trajectories: {done.stderr.strip()[-300:]}")
+    return [png, rrd]
+
+
+def run_study(base: TrainConfig, settings: StudySettings, log=print, until_update: int | None = None) -> dict:
+    """Train what is left, evaluate, and write the outputs; returns the main table's rows."""
+    out = Path(settings.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "study.json").write_text(json.dumps({"schemes": list(settings.schemes), "seeds": settings.seeds,
+                                                "steps_per_run": base.steps, "task_env": _env_summary(base)},
+                                               indent=2))
+    if not run_all(base, settings, log, until_update):
+        log("study interrupted (--until-update); run the same command again to continue")
+        return {}
+    per_run, best = {}, {}
+    for scheme in settings.schemes:
+        for seed in range(settings.seeds):
+            run = Path(run_config(base, settings, scheme, seed).out)
+            log(f"evaluating {scheme} seed {seed} ({_checkpoint(run).name}) on the whole val set...")
+            per_run[(scheme, seed)] = {"val": evaluate_run(run, "val", None),
+                                       "train": evaluate_run(run, "train", settings.train_episodes)}
+        seeds = [(k, _mean(per_run[(scheme, k)]["val"], "success")) for k in range(settings.seeds)]
+        best[scheme] = Path(run_config(base, settings, scheme, max(seeds, key=lambda s: s[1])[0]).out)
+    random_rows = random_baseline(base, settings.random_repeats)
+    t = tables(per_run, random_rows)
+    written = []
+    for name, table in t.items():
+        pacsv.write_csv(table, out / f"{name}.csv")
+        written.append(out / f"{name}.csv")
+    pq.write_table(t["table"], out / "table.parquet")
+    written.append(learning_curves(settings, out))
+    written.append(distance_figure(t["by_distance"], _mean(random_rows, "success"), out))
+    written += trajectories(base, settings, best, out)
+    for path in written:
+        log(f"wrote {path}")
+    return {"rows": t["table"].to_pylist(), "written": written}
+
+
+def _env_summary(cfg: TrainConfig) -> dict:
+    e = cfg.env
+    return {"frame": [e.width, e.height], "n_actions": e.n_actions, "difficulties": list(e.difficulties),
+            "procedural_scenes": e.procedural_scenes, "episodes_per_scene": e.episodes_per_scene,
+            "max_steps": e.max_steps, "model": cfg.model.name}
+
+
+def format_table(rows: list[dict]) -> str:
+    lines = [f"{'scheme':<26} {'seeds':>5}  {'val success (95% CI)':>26}  {'val SPL (95% CI)':>26}  {'gap':>7}"]
+    for r in rows:
+        def cell(k):
+            m, lo, hi = r.get(k), r.get(f"{k}_ci_low"), r.get(f"{k}_ci_high")
+            if m is None or (isinstance(m, float) and math.isnan(m)):
+                return "-"
+            return f"{m:.3f}" + (f" [{lo:.3f}, {hi:.3f}]" if lo is not None and not math.isnan(lo) else "")
+        gap = r.get("gap_success")
+        lines.append(f"{r['scheme']:<26} {r['seeds']:>5}  {cell('val_success'):>26}  {cell('val_spl'):>26}  "
+                     f"{(f'{gap:+.3f}' if gap is not None and not math.isnan(gap) else '-'):>7}")
+    return "\n".join(lines)

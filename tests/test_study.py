@@ -1,0 +1,76 @@
+"""The study runner: complete tables on a tiny budget, resume that skips finished runs and
+continues the cut one exactly, and the confidence interval against a hand-computed case."""
+
+import math
+from pathlib import Path
+
+import pyarrow.csv as pacsv
+import pytest
+import torch
+
+from objnav_train.config import load_config
+from objnav_train.run import train
+from objnav_train.study import StudySettings, mean_ci, run_config, run_study
+
+TINY = """steps: 32
+workers: 2
+rollout: 8
+threads: 1
+checkpoint_every: 1
+val_episodes: 4
+env: {width: 32, height: 32, procedural_scenes: 1, episodes_per_scene: 4, max_steps: 20, n_actions: 4}
+model: {name: cnn, hidden: 16}
+ppo: {num_minibatches: 1, seq_len: 8, epochs: 1}
+"""
+
+
+def test_confidence_interval_by_hand():
+    m, lo, hi = mean_ci([0.1, 0.2, 0.3])  # sd 0.1, t(0.975, df=2) = 4.302653
+    half = 4.302653 * 0.1 / math.sqrt(3)
+    assert m == pytest.approx(0.2) and lo == pytest.approx(0.2 - half) and hi == pytest.approx(0.2 + half)
+    m, lo, hi = mean_ci([0.5])
+    assert m == 0.5 and math.isnan(lo) and math.isnan(hi)  # one seed: no interval
+    assert mean_ci([0.3, 0.3, 0.3])[1:] == (pytest.approx(0.3), pytest.approx(0.3))
+
+
+def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
+    config = tmp_path / "tiny.yaml"
+    config.write_text(TINY)
+    base = load_config(config)
+    settings = StudySettings(out=str(tmp_path / "study"), schemes=("sparse", "explore-till-seen-count"), seeds=2,
+                             train_episodes=4, trajectories=2, random_repeats=1)
+    lines: list[str] = []
+    # interrupted: the first run stops at update 1 of 2, and the study with it
+    assert run_study(base, settings, log=lines.append, until_update=1) == {}
+    first = Path(run_config(base, settings, "sparse", 0).out)
+    assert not (first / "done.json").exists() and (first / "checkpoints" / "latest.pt").exists()
+    result = run_study(base, settings, log=lines.append)
+    assert any("sparse seed 0: resuming" in line for line in lines)
+    # the cut run ends bit for bit where an uninterrupted one does
+    straight = run_config(base, settings, "sparse", 0)
+    from dataclasses import replace
+
+    straight = replace(straight, out=str(tmp_path / "straight"))
+    train(straight, log=lambda line: None)
+    a = torch.load(first / "checkpoints" / "latest.pt", weights_only=False)["agent"]
+    b = torch.load(tmp_path / "straight" / "checkpoints" / "latest.pt", weights_only=False)["agent"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # tables: every scheme, its seeds, the interval columns, and the random baseline beside them
+    out = Path(settings.out)
+    table = pacsv.read_csv(out / "table.csv").to_pylist()
+    assert [r["scheme"] for r in table] == ["sparse", "explore-till-seen-count", "random (uniform)"]
+    for row in table[:2]:
+        assert row["seeds"] == 2 and row["val_episodes"] == 4
+        assert row["val_success_ci_low"] <= row["val_success"] <= row["val_success_ci_high"]
+        assert row["gap_success"] == pytest.approx(row["train_success"] - row["val_success"])
+    assert len(pacsv.read_csv(out / "by_difficulty.csv").to_pylist()) == 2 * 3
+    assert pacsv.read_csv(out / "by_distance.csv").num_rows >= 2
+    for name in ("learning_curves.png", "success_vs_distance.png", "trajectories.png", "trajectories.rrd"):
+        assert (out / name).stat().st_size > 1000, name
+    # a finished study run again skips every run and re-evaluates nothing
+    stamp = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/*/metrics.parquet")}
+    lines.clear()
+    run_study(base, settings, log=lines.append)
+    assert sum(": done" in line for line in lines) == 4
+    assert stamp == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/*/metrics.parquet")}
+    assert result["rows"][0]["scheme"] == "sparse"
