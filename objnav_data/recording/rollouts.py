@@ -23,7 +23,7 @@ from objnav_data.env import EnvConfig, config_dict, env_config, episode_set_for,
 from objnav_data.env.policies import POLICIES, make_policy
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.schema import write_index
-from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, RecorderOptions, RecordingWriter
+from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, WRITERS, RecorderOptions, RecordingWriter
 from objnav_data.typed_config import check, to_dict
 
 SCENE_SOURCES = ("procedural", "robothor-2021")
@@ -44,6 +44,7 @@ class RecordConfig:
     image_codec: str = "raw"  # raw | png | jpeg
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
+    writer: str = "inline"  # inline | thread | process: where the files are written (data/README.md)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(split="val", order="sequential"))
 
     ALIASES: ClassVar[dict[str, str]] = {"reward": "env.reward"}
@@ -59,6 +60,7 @@ class RecordConfig:
         check(self.compression in COMPRESSIONS, "compression",
               f"must be one of {', '.join(COMPRESSIONS)}, got {self.compression!r}")
         check(self.flush_every >= 1, "flush_every", f"must be at least 1, got {self.flush_every!r}")
+        check(self.writer in WRITERS, "writer", f"must be one of {', '.join(WRITERS)}, got {self.writer!r}")
         check(self.env.seed in (0, self.seed), "env.seed", f"is the recording's seed ({self.seed}); set seed instead")
         object.__setattr__(self, "env", replace(self.env, seed=self.seed, order="sequential"))
 
@@ -73,7 +75,8 @@ class RecordConfig:
         return self.env
 
     def recorder_options(self) -> RecorderOptions:
-        return RecorderOptions(self.image_codec, compression=self.compression, flush_every=self.flush_every)
+        return RecorderOptions(self.image_codec, compression=self.compression, flush_every=self.flush_every,
+                               writer=self.writer)
 
 
 def _plan(n_available: int, n: int, seed: int) -> list[int]:

@@ -42,8 +42,10 @@ from objnav_data.recording import schema as rs
 from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.schema import BREAKDOWN_FIELDS, recording_id_of, schema_data, write_index
+from objnav_data.recording.writer_process import WriterProcess
 
 IMAGE_CODECS = ("raw", "png", "jpeg")
+WRITERS = ("inline", "thread", "process")
 COMPRESSIONS = {"none": "", "zstd": "zstd", "lz4": "lz4"}
 
 
@@ -54,13 +56,18 @@ class RecorderOptions:
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
-    background: bool = False  # CRCs, compression and writes on a writer thread (measured: bench/record_speed.py)
+    # where files are written: inline (in the stepping thread), thread (CRCs, compression and writes on a
+    # writer thread) or process (everything but a frame copy in a writer process, writer_process.py);
+    # measured against each other in bench/record_speed.py
+    writer: str = "inline"
 
     def __post_init__(self) -> None:
         if self.image_codec not in IMAGE_CODECS:
             raise ObjnavError(f"image codec must be one of {', '.join(IMAGE_CODECS)}, got {self.image_codec!r}")
         if self.compression not in COMPRESSIONS:
             raise ObjnavError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {self.compression!r}")
+        if self.writer not in WRITERS:
+            raise ObjnavError(f"writer must be one of {', '.join(WRITERS)}, got {self.writer!r}")
         if self.flush_every < 1 or self.visits_every < 1:
             raise ObjnavError("flush_every and visits_every must be at least 1")
 
@@ -353,7 +360,8 @@ class RecordingWriter:
         self.rows: list[dict] = []
         self.bytes = 0
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
-        self._executor = ThreadPoolExecutor(1, thread_name_prefix="objnav-writer") if options.background else None
+        self._executor = ThreadPoolExecutor(1, thread_name_prefix="objnav-writer") if options.writer == "thread" else None
+        self._remote = WriterProcess(self.directory, options, RecordingWriter) if options.writer == "process" else None
         self._seq = 0
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
             meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
@@ -368,12 +376,17 @@ class RecordingWriter:
         seq = self._seq if seq is None else seq
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
+        if self._remote is not None:
+            if not isinstance(start, EpisodeStart) or not isinstance(first, StepRecord):
+                raise ObjnavError("recording needs an ObjectNavEnv's reset records (info['episode_start'] and "
+                                  "info['record'])")
+            return self._remote.begin(record_id, start, obs, first, policy, seq, seed)
         return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed,
                              executor=self._executor)
 
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
-        row = episode.index_row()
+        row = self._remote.finished(episode) if self._remote is not None else episode.index_row()
         self.rows.append(row)
         self._writing.append((episode, row))
         if self.index_every and len(self.rows) % self.index_every == 0:
@@ -383,6 +396,8 @@ class RecordingWriter:
 
     def drain(self) -> None:
         """Until every finished episode is written (its file renamed, its row's bytes known)."""
+        if self._remote is not None:
+            self._remote.drain()
         while self._writing:
             episode, row = self._writing.pop(0)
             episode.wait()
@@ -397,7 +412,10 @@ class RecordingWriter:
             self.shutdown()
 
     def shutdown(self) -> None:
-        """Stop the writer thread (after what it holds is written) and release the lock."""
+        """Stop the writer thread or process (after what it holds is written) and release the lock."""
+        if self._remote is not None:
+            self._remote.close()
+            self._remote = None
         if self._executor is not None:
             self._executor.shutdown(wait=True)
             self._executor = None
