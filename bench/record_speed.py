@@ -78,8 +78,7 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
                    order="sequential")
     steps = loop(env, n, policy)  # warm-up, and the step count
     modes = {"none": RecorderOptions("raw", compression="none"), "zstd": RecorderOptions("raw", compression="zstd"),
-             "zstd+thread": RecorderOptions("raw", compression="zstd", writer="thread"),
-             "zstd+process": RecorderOptions("raw", compression="zstd", writer="process")}
+             "zstd+thread": RecorderOptions("raw", compression="zstd", writer="thread")}
     t = {"bare": [], **{m: [] for m in modes}, "minari": []}
     for r in range(rounds):  # interleaved: every side sees the same machine weather
         t["bare"].append(timed(lambda: loop(env, n, policy)))
@@ -91,8 +90,7 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     over = {k: 100 * (statistics.median(v) / bare - 1) for k, v in t.items() if k != "bare"}
     print(f"{size}x{size} {policy:<6} ({n} episodes, {steps} steps, {steps / n:.0f} per episode): bare "
           f"{bare / steps * 1e6:.0f} us/step; recorded raw frames, chunks uncompressed {over['none']:+.0f}%, zstd "
-          f"{over['zstd']:+.0f}%, with the writer thread {over['zstd+thread']:+.0f}%, with the writer process "
-          f"{over['zstd+process']:+.0f}%; Minari DataCollector "
+          f"{over['zstd']:+.0f}%, with the writer thread {over['zstd+thread']:+.0f}%; Minari DataCollector "
           f"(arrow) {over['minari']:+.0f}%  (median of {rounds})")
     # reading back, both
     import minari

@@ -305,8 +305,8 @@ def test_one_writer_per_recording(recordings, tmp_path, capsys):
     assert "not a directory" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("writer", ["thread", "process"])
-def test_writer_thread_and_process_write_what_inline_writes(tmp_path, writer):
+@pytest.mark.parametrize("writer", ["thread"])
+def test_the_writer_thread_writes_what_inline_writes(tmp_path, writer):
     inline = record(tmp_path / "inline", "zstd")
     assert record_main(["--out", str(tmp_path / writer), "--episodes", "3", "--size", "32", "--policy", "expert",
                         "--split", "val", "--compression", "zstd", "--flush-every", "4", "--writer", writer]) == 0
@@ -319,28 +319,3 @@ def test_writer_thread_and_process_write_what_inline_writes(tmp_path, writer):
                 assert np.array_equal(x.steps[name], y.steps[name]), name
         assert x.summary == y.summary
     assert data_main(["verify", str(tmp_path / writer)]) == 0
-
-
-def test_killed_recorder_with_a_writer_process_leaves_a_repairable_recording(tmp_path):
-    import subprocess
-    import sys
-
-    from killing import kill_when
-
-    out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "60", "--size", "32",
-           "--policy", "expert", "--num-scenes", "1", "--flush-every", "2", "--writer", "process"]
-
-    def in_flight() -> bool:
-        folder = out / "episodes"
-        return folder.exists() and len(list(folder.glob("*.mcap"))) >= 3 and bool(list(folder.glob(".*.part")))
-
-    kill_when(cmd, in_flight, timeout=120, poll=0.005)
-    subprocess.run(["sleep", "1"])  # the writer process sees its pipe close, writes what it has, and exits
-    complete = sorted((out / "episodes").glob("*.mcap"))
-    assert len(complete) >= 3
-    for p in complete:
-        assert read_episode(p, frames=False).integrity == "complete"
-    assert data_main(["repair", str(out)]) == 0
-    assert data_main(["verify", str(out)]) == 0
-    assert Recording(out).index.num_rows >= len(complete)

@@ -74,3 +74,15 @@ def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
     assert sum(": done" in line for line in lines) == 4
     assert stamp == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/*/metrics.parquet")}
     assert result["rows"][0]["scheme"] == "sparse"
+    # `objnav-train eval` of a run's best checkpoint reproduces the study's figure for it
+    from objnav_train.cli import main as train_main
+
+    run = Path(run_config(base, settings, "explore-till-seen-count", 1).out)
+    assert train_main(["eval", str(run), "--out", str(tmp_path / "eval")]) == 0
+    import json
+
+    import pyarrow.parquet as pq
+
+    per_seed = json.loads(table[1]["val_success_per_seed"])
+    got = pq.read_table(tmp_path / "eval" / "eval_episodes.parquet").column("success").to_pylist()
+    assert sum(got) / len(got) == pytest.approx(per_seed[1], abs=1e-4) and len(got) == 4

@@ -42,10 +42,9 @@ from objnav_data.recording import schema as rs
 from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.schema import BREAKDOWN_FIELDS, recording_id_of, schema_data, write_index
-from objnav_data.recording.writer_process import WriterProcess
 
 IMAGE_CODECS = ("raw", "png", "jpeg")
-WRITERS = ("inline", "thread", "process")
+WRITERS = ("inline", "thread")
 COMPRESSIONS = {"none": "", "zstd": "zstd", "lz4": "lz4"}
 
 
@@ -56,9 +55,8 @@ class RecorderOptions:
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
-    # where files are written: inline (in the stepping thread), thread (CRCs, compression and writes on a
-    # writer thread) or process (everything but a frame copy in a writer process, writer_process.py);
-    # measured against each other in bench/record_speed.py
+    # where files are written: inline (in the stepping thread) or thread (CRCs, compression and writes
+    # on a writer thread); measured against each other in bench/record_speed.py
     writer: str = "inline"
 
     def __post_init__(self) -> None:
@@ -361,7 +359,6 @@ class RecordingWriter:
         self.bytes = 0
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="objnav-writer") if options.writer == "thread" else None
-        self._remote = WriterProcess(self.directory, options, RecordingWriter) if options.writer == "process" else None
         self._seq = 0
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
             meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
@@ -376,17 +373,12 @@ class RecordingWriter:
         seq = self._seq if seq is None else seq
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
-        if self._remote is not None:
-            if not isinstance(start, EpisodeStart) or not isinstance(first, StepRecord):
-                raise ObjnavError("recording needs an ObjectNavEnv's reset records (info['episode_start'] and "
-                                  "info['record'])")
-            return self._remote.begin(record_id, start, obs, first, policy, seq, seed)
         return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed,
                              executor=self._executor)
 
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
-        row = self._remote.finished(episode) if self._remote is not None else episode.index_row()
+        row = episode.index_row()
         self.rows.append(row)
         self._writing.append((episode, row))
         if self.index_every and len(self.rows) % self.index_every == 0:
@@ -396,8 +388,6 @@ class RecordingWriter:
 
     def drain(self) -> None:
         """Until every finished episode is written (its file renamed, its row's bytes known)."""
-        if self._remote is not None:
-            self._remote.drain()
         while self._writing:
             episode, row = self._writing.pop(0)
             episode.wait()
@@ -412,10 +402,7 @@ class RecordingWriter:
             self.shutdown()
 
     def shutdown(self) -> None:
-        """Stop the writer thread or process (after what it holds is written) and release the lock."""
-        if self._remote is not None:
-            self._remote.close()
-            self._remote = None
+        """Stop the writer thread (after what it holds is written) and release the lock."""
         if self._executor is not None:
             self._executor.shutdown(wait=True)
             self._executor = None
