@@ -22,6 +22,7 @@ def run(args: argparse.Namespace) -> int:
     path = write_index(args.directory, table.to_pylist())
     for problem in problems:
         print(f"skipped: {problem}", file=sys.stderr)
-    truncated = sum(1 for s in table.column("status").to_pylist() if s == "truncated")
-    print(f"{path}: {table.num_rows} episodes ({truncated} truncated, {len(problems)} unreadable files skipped)")
+    status = table.column("status").to_pylist()
+    print(f"{path}: {table.num_rows} episodes ({status.count('truncated')} truncated, {status.count('gaps')} with "
+          f"steps lost to damage, {len(problems)} unreadable files skipped)")
     return 0

@@ -403,8 +403,9 @@ def scan(path: str | Path, check_crc: bool = True) -> Iterator[Scan]:
     (damage then shows only where the structure breaks).
     """
     with open(path, "rb") as f:
-        if f.seek(0, 2) < len(MAGIC):
-            raise NotMcap("file too short for MCAP")
+        size = f.seek(0, 2)
+        if size < len(MAGIC):
+            raise NotMcap(f"{size} bytes, too short for MCAP")
         mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     buf = memoryview(mm)
     try:

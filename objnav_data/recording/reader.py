@@ -164,8 +164,8 @@ def read_episode(path: str | Path, frames: bool = True, salvage: bool = False,
     try:
         with scan(path, check_crc=check_crc) as s:
             ep = _decode(path, s, frames)
-    except NotMcap:
-        raise RecordingError(f"{path}: not an MCAP file; check the path or run `objnav-data verify` "
+    except NotMcap as exc:
+        raise RecordingError(f"{path}: not an MCAP file ({exc}); check the path or run `objnav-data verify` "
                              "on the recording") from None
     except DecodeError as exc:
         raise RecordingError(f"{path}: a message does not decode ({exc}); the file is corrupt") from None
