@@ -232,3 +232,36 @@ def test_any_frame_size_same_scene():
     # the same view: the downsampled big frame matches the small one on most pixels
     down = big.reshape(48, 10, 64, 10, 3).mean(axis=(1, 3))
     assert np.mean(np.abs(down - small.astype(float)) < 25) > 0.8
+
+
+def test_ai2thor_controller_keywords_are_accepted_and_kept():
+    """What the RoboTHOR challenge and AllenAct pass to ai2thor.controller.Controller and reset."""
+    kw = dict(commit_id="bad5bc2b250615cb766ffb45d455c211329af17e", platform="CloudRendering", x_display="0.0",
+              headless=True, server_class=None, quality="Very Low", agentCount=1, renderInstanceSegmentation=False,
+              width=64, height=48, visibilityDistance=1.0, agentMode="locobot", rotateStepDegrees=30.0)
+    c = EmbeddedController(scene="Procedural_Train1", **kw)
+    assert c.initialization_parameters["commit_id"] == kw["commit_id"]  # kept, as AI2-THOR keeps them
+    c.initialization_parameters["robothorChallengeEpisodeId"] = "ep-1"  # the challenge writes into it
+    assert c.last_event.frame.shape == (48, 64, 3)
+    e = c.reset("Procedural_Train2", visibilityDistance=1.5)  # reset takes initialize keys too
+    assert c.visibility_distance == 1.5 and e.metadata["sceneName"] == "Procedural_Train2"
+    assert c.initialization_parameters["robothorChallengeEpisodeId"] == "ep-1"
+    assert e.events == [e]  # one agent's events
+    with pytest.raises(SimulatorError, match="agentCount must be 1"):
+        EmbeddedController(agentCount=2)
+    with pytest.raises(SimulatorError, match="renderInstanceSegmentation=True"):
+        EmbeddedController(renderInstanceSegmentation=True)
+    with pytest.raises(SimulatorError, match="unknown initialize key"):
+        EmbeddedController(visibilityDistanse=1.0)  # a typo is still caught
+
+
+def test_stop_agent_id_and_reachable_grid_size(ctrl):
+    before = ctrl.last_event.metadata["agent"]["position"]
+    e = ctrl.step(action="Stop")
+    assert e.metadata["lastActionSuccess"] and e.metadata["agent"]["position"] == before  # a no-op that succeeds
+    assert ctrl.step(action="RotateLeft", agentId=0).metadata["lastActionSuccess"]
+    bad = ctrl.step(action="RotateLeft", agentId=1)
+    assert not bad.metadata["lastActionSuccess"] and "one agent" in bad.metadata["errorMessage"]
+    assert ctrl.step(action="GetReachablePositions", gridSize=0.25).metadata["actionReturn"]
+    wrong = ctrl.step(action="GetReachablePositions", gridSize=0.5)
+    assert not wrong.metadata["lastActionSuccess"] and "0.25" in wrong.metadata["errorMessage"]

@@ -30,7 +30,15 @@ HORIZON_MIN, HORIZON_MAX = -30.0, 60.0
 GOAL_MARGIN = 0.15  # goal cells see the target from this much closer than visibilityDistance  # LoCoBot camera: 30 deg up, 60 deg down
 ACTIONS = ("MoveAhead", "MoveBack", "MoveLeft", "MoveRight", "RotateLeft", "RotateRight", "LookUp", "LookDown",
            "TeleportFull", "Teleport", "GetReachablePositions", "GetShortestPath", "GetShortestPathToPoint",
-           "Pass", "Done")
+           "Pass", "Done", "Stop")
+# ai2thor.controller.Controller's build, server and display keywords: accepted and kept in
+# `initialization_parameters`, meaningless offline (no Unity build, no server, no display)
+BUILD_KEYS = ("quality", "fullscreen", "headless", "port", "start_unity", "local_executable_path", "local_build",
+              "x_display", "host", "image_dir", "save_image_per_frame", "depth_format", "add_depth_noise",
+              "download_only", "include_private_scenes", "server_class", "server_type", "gpu_device", "platform",
+              "commit_id", "branch", "server_timeout", "server_start_timeout", "makeAgentsVisible",
+              "renderInstanceSegmentation", "renderSemanticSegmentation", "renderNormalsImage",
+              "renderObjectImage", "renderClassImage", "renderFlowImage", "agentCount")
 
 
 class SimulatorError(ObjnavError, ValueError):
@@ -64,6 +72,11 @@ class Event:
     @property
     def cv2img(self) -> np.ndarray:
         return self.frame[..., ::-1]
+
+    @property
+    def events(self) -> list["Event"]:
+        """One event per agent, as a multi-agent AI2-THOR event has: this one (one agent)."""
+        return [self]
 
 
 @dataclass(frozen=True)
@@ -138,11 +151,34 @@ class EmbeddedController:
                  scene_cache: dict | None = None, **initialize: object) -> None:
         """`scene_cache`: a dict shared by controllers of one process (and thread), so each scene is
         built, and its goal and distance fields computed, once for all of them."""
-        known = {f.name for f in fields(ControllerOptions)}
-        unknown = sorted(set(initialize) - known)
-        _check(not unknown, f"unknown initialize key(s) {unknown}; known: {', '.join(sorted(known))}")
-        opts = ControllerOptions(**initialize)
         _check(isinstance(seed, int) and not isinstance(seed, bool), f"seed must be an int, got {seed!r}")
+        # what the caller passed, as AI2-THOR keeps it (clients write into it, e.g. the challenge's episode id)
+        self.initialization_parameters: dict = {"scene": scene if isinstance(scene, str) else None, **initialize}
+        self._configure(ControllerOptions(**self._options_from(initialize)))
+        self.seed = seed
+        self.dataset_dir = Path(dataset_dir) if dataset_dir is not None else None
+        self.rng = np.random.default_rng(seed)
+        self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
+        self._visible = np.zeros(0, bool)
+        self._frame_key, self._frame = None, (None, None)  # the last rendered pose and its frames
+        self.last_event: Event | None = None
+        self.reset(scene or DEFAULT_SCENE)
+
+    @staticmethod
+    def _options_from(keys: dict) -> dict:
+        """The keys the embedded simulator honours; AI2-THOR's build and server keys are accepted and dropped."""
+        known = {f.name for f in fields(ControllerOptions)}
+        unknown = sorted(set(keys) - known - set(BUILD_KEYS))
+        _check(not unknown, f"unknown initialize key(s) {unknown}; known: {', '.join(sorted(known))} (and "
+                            "ai2thor.controller.Controller's build and server keys, which do nothing offline)")
+        agents = keys.get("agentCount", 1)
+        _check(agents == 1, f"agentCount must be 1 (the embedded simulator has one agent), got {agents!r}")
+        for name in ("renderInstanceSegmentation", "renderSemanticSegmentation", "renderNormalsImage",
+                     "renderObjectImage", "renderClassImage", "renderFlowImage"):
+            _check(not keys.get(name), f"{name}=True: the embedded renderer makes RGB and depth frames only")
+        return {k: v for k, v in keys.items() if k in known}
+
+    def _configure(self, opts: ControllerOptions) -> None:
         self.options = opts
         self.width, self.height = opts.width, opts.height
         self.grid_size = opts.gridSize
@@ -154,16 +190,8 @@ class EmbeddedController:
         self.rotate_sigma = float(opts.rotateGaussianSigma)
         self.render_depth = opts.renderDepthImage
         self.snap_to_grid = opts.snapToGrid
-        self.seed = seed
-        self.dataset_dir = Path(dataset_dir) if dataset_dir is not None else None
-        self.rng = np.random.default_rng(seed)
         self._tan_h = math.tan(math.radians(horizontal_fov(self.fov, self.width, self.height)) / 2)
         self._tan_v = math.tan(math.radians(self.fov) / 2)
-        self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
-        self._visible = np.zeros(0, bool)
-        self._frame_key, self._frame = None, (None, None)  # the last rendered pose and its frames
-        self.last_event: Event | None = None
-        self.reset(scene or DEFAULT_SCENE)
 
     # ----- scenes -----
     def _build_scene(self, name: str) -> Scene:
@@ -213,8 +241,14 @@ class EmbeddedController:
     def navigation(self) -> Navigation:
         return self._cur.nav
 
-    def reset(self, scene: "str | Scene | None" = None) -> Event:
-        """Open `scene` (default: the current one) with the agent at its start, yaw 0, horizon 0."""
+    def reset(self, scene: "str | Scene | None" = None, **initialize: object) -> Event:
+        """Open `scene` (default: the current one) with the agent at its start, yaw 0, horizon 0;
+        `initialize` keys (e.g. `visibilityDistance=1.5`) change the settings first, as AI2-THOR's reset does."""
+        if initialize:
+            self._configure(ControllerOptions(**{**{f.name: getattr(self.options, f.name)
+                                                    for f in fields(ControllerOptions)},
+                                                 **self._options_from(initialize)}))
+            self.initialization_parameters.update(initialize)
         self._cur = self._load(scene or self._cur.scene.name)
         s = self._cur.scene
         x, z = s.start_hint
@@ -253,6 +287,10 @@ class EmbeddedController:
         if isinstance(action, dict):
             params = {**action, **params}
             action = params.pop("action", None)
+        if "agentId" in params:  # AI2-THOR's multi-agent form; the one agent is 0
+            agent = params.pop("agentId")
+            if agent != 0:
+                return self._emit(action, False, f"agentId {agent!r}: the embedded simulator has one agent (0)", None)
         try:
             ok, error, ret = self._dispatch(action, params)
         except (TypeError, ValueError, KeyError) as exc:  # a bad parameter: fail like AI2-THOR, no raise
@@ -308,6 +346,8 @@ class EmbeddedController:
         return True, "", None
 
     def _act_reachable(self, action: str, p: dict) -> tuple[bool, str, list]:
+        if "gridSize" in p and p["gridSize"] != self.grid_size:
+            return False, f"GetReachablePositions: gridSize {p['gridSize']!r}; the embedded grid is {self.grid_size}", None
         return True, "", [_xyz(x, AGENT_HEIGHT, z) for x, z in self._cur.nav.reachable_positions()]
 
     def _start_of(self, p: dict) -> tuple[float, float]:
@@ -494,9 +534,10 @@ _HANDLERS: dict[str, tuple[str, tuple[str, ...]]] = {
     **{a: ("_act_look", _TURN) for a in ("LookUp", "LookDown")},
     **{a: ("_act_teleport", ("x", "y", "z", "position", "rotation", "horizon", "standing", "forceAction"))
        for a in ("TeleportFull", "Teleport")},
-    "GetReachablePositions": ("_act_reachable", ()),
+    "GetReachablePositions": ("_act_reachable", ("gridSize",)),
     "GetShortestPath": ("_act_path_to_object", _PATH_TO_OBJECT),
     "GetShortestPathToPoint": ("_act_path_to_point", ("position", "target", "x", "y", "z", "allowedError")),
     "Pass": ("_act_pass", ()),
     "Done": ("_act_pass", ()),
+    "Stop": ("_act_pass", ()),  # the LoCoBot's Stop: a no-op that succeeds (the task judges it, not the simulator)
 }
