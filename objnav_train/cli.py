@@ -212,6 +212,10 @@ def main(argv: list[str] | None = None) -> int:
     except ObjnavError as exc:
         print(f"objnav-train{' ' + name if name else ''}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a vanished directory
+        print(f"objnav-train{' ' + name if name else ''}: error: cannot write {exc.filename or 'the run'}: "
+              f"{exc.strerror or exc}; the last checkpoint is kept (make room, then --resume RUN_DIR)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("objnav-train: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
         return 130

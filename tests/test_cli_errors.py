@@ -131,3 +131,27 @@ def test_bad_input_is_one_line_and_exit_2(work, program, args):
     assert "Traceback" not in lines[0]
     left = {p for p in w.rglob("*")} - before
     assert not left, f"left behind: {sorted(map(str, left))[:5]}"
+
+
+def test_a_full_disk_while_recording_is_one_line_and_keeps_finished_episodes(tmp_path, monkeypatch, capsys):
+    """ENOSPC from the writer's writev after a few episodes: one line, exit 1, the finished ones intact."""
+    import errno
+    import os as _os
+
+    from objnav_data.recording.reader import read_episode
+
+    real, calls = _os.writev, {"n": 0}
+
+    def writev(fd, parts):
+        calls["n"] += 1
+        if calls["n"] > 60:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd, parts)
+
+    monkeypatch.setattr("objnav_data.recording.mcap_write.os.writev", writev)
+    out = tmp_path / "full"
+    rc = record_main(["--out", str(out), "--episodes", "30", "--size", "16", "--policy", "expert"])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip() and not line.startswith("recording:")]
+    assert rc == 1 and len(err) == 1 and "No space left on device" in err[0] and "Traceback" not in err[0]
+    done = sorted((out / "episodes").glob("*.mcap"))
+    assert done and all(read_episode(p, frames=False).integrity == "complete" for p in done)

@@ -33,6 +33,10 @@ def main(argv: list[str] | None = None) -> int:
     except ObjnavError as exc:
         print(f"objnav-data {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a vanished directory
+        print(f"objnav-data {args.command}: error: {exc.filename or ''}: {exc.strerror or exc}; nothing finished "
+              "was lost (make room and run it again)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"objnav-data {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -68,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     except ObjnavError as exc:
         print(f"objnav-record: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a vanished directory: the machine's trouble, said in one line
+        print(f"objnav-record: error: cannot write {exc.filename or 'the recording'}: {exc.strerror or exc}; "
+              "finished episodes are kept (make room, then `objnav-data repair` the directory)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("objnav-record: interrupted; finished episodes are kept, run `objnav-data repair` on the directory",
               file=sys.stderr)
