@@ -185,6 +185,8 @@ def run_study_cli(argv: list[str]) -> int:
                                                     "later with the same command)")
     p.add_argument("--train-episodes", type=int, default=200, help="train episodes evaluated for the gap")
     p.add_argument("--trajectories", type=int, default=4, help="val episodes drawn per scheme")
+    p.add_argument("--parallel", type=int, default=1, help="runs trained at once, one process each (2 on a "
+                                                           "2-core machine, with --set threads=1)")
     a = p.parse_args(argv)
     if a.until_update is not None and a.until_update < 1:
         raise ObjnavError(f"--until-update {a.until_update}: must be at least 1")
@@ -194,7 +196,8 @@ def run_study_cli(argv: list[str]) -> int:
     base = with_settings(load_config(a.config), a.set, [])
     output_dir(a.out, "--out")
     settings = StudySettings(out=str(a.out), schemes=tuple(s.strip() for s in a.schemes.split(",") if s.strip()),
-                             seeds=a.seeds, train_episodes=a.train_episodes, trajectories=a.trajectories)
+                             seeds=a.seeds, train_episodes=a.train_episodes, trajectories=a.trajectories,
+                             parallel=a.parallel)
     result = run_study(base, settings, until_update=a.until_update)
     if result:
         print(format_table(result["rows"]))

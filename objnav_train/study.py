@@ -47,6 +47,7 @@ class StudySettings:
     train_episodes: int = 200  # train-split episodes evaluated for the generalisation gap
     trajectories: int = 4  # val episodes shown for each scheme's best agent
     random_repeats: int = 5  # passes of the uniform random policy over the val set (its baseline)
+    parallel: int = 1  # runs trained at once, each in its own process (one per core pays on a CPU machine)
 
     def __post_init__(self) -> None:
         bad = [s for s in self.schemes if s not in SCHEMES]
@@ -56,6 +57,8 @@ class StudySettings:
             raise ObjnavError("--schemes: give at least one scheme")
         if not 1 <= self.seeds <= 100:
             raise ObjnavError(f"--seeds must be from 1 to 100, got {self.seeds}")
+        if not 1 <= self.parallel <= 64:
+            raise ObjnavError(f"--parallel must be from 1 to 64, got {self.parallel}")
 
 
 def t_quantile(df: int) -> float:
@@ -83,27 +86,48 @@ def run_config(base: TrainConfig, settings: StudySettings, scheme: str, seed: in
     return replace(base, out=str(out), seed=base.seed + seed, env=replace(base.env, reward=reward_config(scheme)))
 
 
-def run_all(base: TrainConfig, settings: StudySettings, log=print, until_update: int | None = None) -> bool:
-    """Train every run not done yet; True when all are done. With `until_update`, the first run that
-    is not done stops at that update and the study stops there (an interruption, for tests)."""
+def train_one(cfg: TrainConfig, label: str, log=print, until_update: int | None = None) -> bool:
+    """One run of the study, trained or resumed; True when it is done (`done.json` written)."""
     from .run import train
 
+    run = Path(cfg.out)
+    resume = (run / "checkpoints" / "latest.pt").exists()
+    log(f"{label}: {'resuming' if resume else 'training'} -> {run}")
+    result = train(cfg, resume=resume, log=lambda line: log(f"  [{label}] {line}"), until_update=until_update)
+    if result["updates"] >= cfg.n_updates:
+        (run / "done.json").write_text(json.dumps({"updates": result["updates"], "env_steps": result["env_steps"]}))
+        return True
+    return False
+
+
+def _train_in_process(args) -> bool:
+    cfg, label = args
+    return train_one(cfg, label, log=lambda line: print(line, flush=True))
+
+
+def run_all(base: TrainConfig, settings: StudySettings, log=print, until_update: int | None = None) -> bool:
+    """Train every run not done yet (`settings.parallel` at once, each in its own process); True when
+    all are done. With `until_update` (serial only), the first run that is not done stops at that update
+    and the study stops there (an interruption, for tests)."""
     runs = [(s, k) for s in settings.schemes for k in range(settings.seeds)]
+    todo = []
     for n, (scheme, seed) in enumerate(runs, 1):
         cfg = run_config(base, settings, scheme, seed)
-        run = Path(cfg.out)
-        if (run / "done.json").exists():
-            log(f"[{n}/{len(runs)}] {scheme} seed {seed}: done")
-            continue
-        resume = (run / "checkpoints" / "latest.pt").exists()
-        log(f"[{n}/{len(runs)}] {scheme} seed {seed}: {'resuming' if resume else 'training'} -> {run}")
-        result = train(cfg, resume=resume, log=lambda line: log(f"  {line}"), until_update=until_update)
-        if result["updates"] >= cfg.n_updates:
-            (run / "done.json").write_text(json.dumps({"updates": result["updates"],
-                                                       "env_steps": result["env_steps"]}))
-        elif until_update is not None:
-            return False
-    return True
+        label = f"[{n}/{len(runs)}] {scheme} seed {seed}"
+        if (Path(cfg.out) / "done.json").exists():
+            log(f"{label}: done")
+        else:
+            todo.append((cfg, label))
+    if settings.parallel == 1 or until_update is not None:
+        for cfg, label in todo:
+            if not train_one(cfg, label, log, until_update) and until_update is not None:
+                return False
+        return True
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(settings.parallel, maxtasksperchild=1) as pool:
+        done = pool.map(_train_in_process, todo, chunksize=1)
+    return all(done)
 
 
 def _checkpoint(run: Path) -> Path:

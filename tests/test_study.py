@@ -86,3 +86,24 @@ def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
     per_seed = json.loads(table[1]["val_success_per_seed"])
     got = pq.read_table(tmp_path / "eval" / "eval_episodes.parquet").column("success").to_pylist()
     assert sum(got) / len(got) == pytest.approx(per_seed[1], abs=1e-4) and len(got) == 4
+
+
+def test_parallel_runs_train_what_serial_runs_train(tmp_path):
+    """--parallel 2: each run in its own process ends with the weights it has when trained alone."""
+    from dataclasses import replace
+
+    from objnav_train.study import run_all
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(TINY)
+    base = load_config(config)
+    settings = StudySettings(out=str(tmp_path / "par"), schemes=("sparse",), seeds=2, parallel=2)
+    assert run_all(base, settings, log=lambda line: None)
+    for seed in range(2):
+        cfg = run_config(base, settings, "sparse", seed)
+        assert (Path(cfg.out) / "done.json").exists()
+        alone = replace(cfg, out=str(tmp_path / f"alone{seed}"))
+        train(alone, log=lambda line: None)
+        a = torch.load(Path(cfg.out) / "checkpoints" / "latest.pt", weights_only=False)["agent"]
+        b = torch.load(Path(alone.out) / "checkpoints" / "latest.pt", weights_only=False)["agent"]
+        assert all(torch.equal(a[k], b[k]) for k in a)
