@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -249,11 +250,16 @@ def learning_curves(settings: StudySettings, out: Path, window: int = 64) -> Pat
                 ax.plot(x, y, color=colours[c % len(colours)], alpha=0.25, lw=0.8)
             if not curves:
                 continue
-            n = min(len(x) for x, _ in curves)
-            x = curves[0][0][:n]
-            ys = np.stack([y[:n] for _, y in curves])
-            ax.plot(x, np.nanmean(ys, 0), color=colours[c % len(colours)], lw=2, label=f"{scheme} ({len(curves)} seeds)")
-            ax.fill_between(x, np.nanmin(ys, 0), np.nanmax(ys, 0), color=colours[c % len(colours)], alpha=0.15)
+            n = max(len(x) for x, _ in curves)  # seeds still running are shorter: the mean of those present
+            x = max(curves, key=lambda xy: len(xy[0]))[0]
+            ys = np.full((len(curves), n), np.nan)
+            for k, (_, y) in enumerate(curves):
+                ys[k, :len(y)] = y
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no seed there
+                mean, low, high = np.nanmean(ys, 0), np.nanmin(ys, 0), np.nanmax(ys, 0)
+            ax.plot(x, mean, color=colours[c % len(colours)], lw=2, label=f"{scheme} ({len(curves)} seeds)")
+            ax.fill_between(x, low, high, color=colours[c % len(colours)], alpha=0.15)
     for ax, key in zip(axes, ("training success", "training SPL")):
         ax.set_title(f"{key} ({window}-update rolling mean per seed; band: range over seeds)")
         ax.set_xlabel("environment steps")
