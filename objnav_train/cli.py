@@ -185,6 +185,8 @@ def run_study_cli(argv: list[str]) -> int:
                                                     "later with the same command)")
     p.add_argument("--train-episodes", type=int, default=200, help="train episodes evaluated for the gap")
     p.add_argument("--trajectories", type=int, default=4, help="val episodes drawn per scheme")
+    p.add_argument("--report", action="store_true", help="train nothing: tables and figures of the runs "
+                                                          "finished so far")
     p.add_argument("--parallel", type=int, default=1, help="runs trained at once, one process each (2 on a "
                                                            "2-core machine, with --set threads=1)")
     a = p.parse_args(argv)
@@ -198,7 +200,7 @@ def run_study_cli(argv: list[str]) -> int:
     settings = StudySettings(out=str(a.out), schemes=tuple(s.strip() for s in a.schemes.split(",") if s.strip()),
                              seeds=a.seeds, train_episodes=a.train_episodes, trajectories=a.trajectories,
                              parallel=a.parallel)
-    result = run_study(base, settings, until_update=a.until_update)
+    result = run_study(base, settings, until_update=a.until_update, report=a.report)
     if result:
         print(format_table(result["rows"]))
     return 0

@@ -326,25 +326,33 @@ def trajectories(base: TrainConfig, settings: StudySettings, best: dict[str, Pat
     return [png, rrd]
 
 
-def run_study(base: TrainConfig, settings: StudySettings, log=print, until_update: int | None = None) -> dict:
-    """Train what is left, evaluate, and write the outputs; returns the main table's rows."""
+def run_study(base: TrainConfig, settings: StudySettings, log=print, until_update: int | None = None,
+              report: bool = False) -> dict:
+    """Train what is left, evaluate, and write the outputs; returns the main table's rows. `report`
+    trains nothing: the outputs of the runs finished so far (a look at a study in progress)."""
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "study.json").write_text(json.dumps({"schemes": list(settings.schemes), "seeds": settings.seeds,
                                                 "steps_per_run": base.steps, "task_env": _env_summary(base)},
                                                indent=2))
-    if not run_all(base, settings, log, until_update):
+    if not report and not run_all(base, settings, log, until_update):
         log("study interrupted (--until-update); run the same command again to continue")
         return {}
     per_run, best = {}, {}
     for scheme in settings.schemes:
+        seeds = []
         for seed in range(settings.seeds):
             run = Path(run_config(base, settings, scheme, seed).out)
+            if not (run / "done.json").exists():  # only with report: runs still to train are left out
+                continue
             log(f"evaluating {scheme} seed {seed} ({_checkpoint(run).name}) on the whole val set...")
             per_run[(scheme, seed)] = {"val": evaluate_run(run, "val", None),
                                        "train": evaluate_run(run, "train", settings.train_episodes)}
-        seeds = [(k, _mean(per_run[(scheme, k)]["val"], "success")) for k in range(settings.seeds)]
-        best[scheme] = Path(run_config(base, settings, scheme, max(seeds, key=lambda s: s[1])[0]).out)
+            seeds.append((seed, _mean(per_run[(scheme, seed)]["val"], "success")))
+        if seeds:
+            best[scheme] = Path(run_config(base, settings, scheme, max(seeds, key=lambda s: s[1])[0]).out)
+    if not per_run:
+        raise ObjnavError(f"{out}: no finished run to report yet; run the study without --report")
     random_rows = random_baseline(base, settings.random_repeats)
     t = tables(per_run, random_rows)
     written = []

@@ -44,6 +44,10 @@ def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
     assert run_study(base, settings, log=lines.append, until_update=1) == {}
     first = Path(run_config(base, settings, "sparse", 0).out)
     assert not (first / "done.json").exists() and (first / "checkpoints" / "latest.pt").exists()
+    from objnav_data.errors import ObjnavError
+
+    with pytest.raises(ObjnavError, match="no finished run"):
+        run_study(base, settings, log=lines.append, report=True)  # --report of a study with nothing done
     result = run_study(base, settings, log=lines.append)
     assert any("sparse seed 0: resuming" in line for line in lines)
     # the cut run ends bit for bit where an uninterrupted one does
@@ -72,6 +76,8 @@ def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
     lines.clear()
     run_study(base, settings, log=lines.append)
     assert sum(": done" in line for line in lines) == 4
+    assert [r["scheme"] for r in run_study(base, settings, log=lines.append, report=True)["rows"]][:2] == [
+        "sparse", "explore-till-seen-count"]
     assert stamp == {p: p.stat().st_mtime_ns for p in out.glob("runs/*/*/metrics.parquet")}
     assert result["rows"][0]["scheme"] == "sparse"
     # `objnav-train eval` of a run's best checkpoint reproduces the study's figure for it
