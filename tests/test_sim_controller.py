@@ -265,3 +265,17 @@ def test_stop_agent_id_and_reachable_grid_size(ctrl):
     assert ctrl.step(action="GetReachablePositions", gridSize=0.25).metadata["actionReturn"]
     wrong = ctrl.step(action="GetReachablePositions", gridSize=0.5)
     assert not wrong.metadata["lastActionSuccess"] and "0.25" in wrong.metadata["errorMessage"]
+
+
+def test_object_filter(ctrl):
+    """SetObjectFilter lists only the given objects in the metadata (AllenAct sends it every task)."""
+    every = ctrl.step(action="Pass").metadata["objects"]
+    keep = [every[0]["objectId"], every[-1]["objectId"]]
+    e = ctrl.step(action="SetObjectFilter", objectIds=keep)
+    assert e.metadata["lastActionSuccess"] and [o["objectId"] for o in e.metadata["objects"]] == keep
+    assert [o["objectId"] for o in ctrl.step(action="RotateLeft").metadata["objects"]] == keep  # it stays
+    assert len(ctrl.step(action="ResetObjectFilter").metadata["objects"]) == len(every)
+    bad = ctrl.step(action="SetObjectFilter", objectIds="nope")
+    assert not bad.metadata["lastActionSuccess"] and "objectIds" in bad.metadata["errorMessage"]
+    ctrl.step(action="SetObjectFilter", objectIds=keep)
+    assert len(ctrl.reset().metadata["objects"]) == len(every)  # a reset starts unfiltered

@@ -30,7 +30,7 @@ HORIZON_MIN, HORIZON_MAX = -30.0, 60.0
 GOAL_MARGIN = 0.15  # goal cells see the target from this much closer than visibilityDistance  # LoCoBot camera: 30 deg up, 60 deg down
 ACTIONS = ("MoveAhead", "MoveBack", "MoveLeft", "MoveRight", "RotateLeft", "RotateRight", "LookUp", "LookDown",
            "TeleportFull", "Teleport", "GetReachablePositions", "GetShortestPath", "GetShortestPathToPoint",
-           "Pass", "Done", "Stop")
+           "Pass", "Done", "Stop", "SetObjectFilter", "ResetObjectFilter")
 # ai2thor.controller.Controller's build, server and display keywords: accepted and kept in
 # `initialization_parameters`, meaningless offline (no Unity build, no server, no display)
 BUILD_KEYS = ("quality", "fullscreen", "headless", "port", "start_unity", "local_executable_path", "local_build",
@@ -160,6 +160,7 @@ class EmbeddedController:
         self.rng = np.random.default_rng(seed)
         self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
         self._visible = np.zeros(0, bool)
+        self._object_filter: frozenset | None = None  # SetObjectFilter's ids: metadata lists only these
         self._frame_key, self._frame = None, (None, None)  # the last rendered pose and its frames
         self.last_event: Event | None = None
         self.reset(scene or DEFAULT_SCENE)
@@ -254,6 +255,7 @@ class EmbeddedController:
         x, z = s.start_hint
         self.x, self.z, self.yaw, self.horizon = float(x), float(z), 0.0, 0.0
         self._visible = np.zeros(len(s.objects), bool)
+        self._object_filter = None  # a scene starts unfiltered
         return self._emit("Initialize", True, "", None)
 
     def get_state(self) -> dict:
@@ -377,6 +379,18 @@ class EmbeddedController:
     def _act_pass(self, action: str, p: dict) -> tuple[bool, str, None]:
         return True, "", None
 
+    def _act_filter(self, action: str, p: dict) -> tuple[bool, str, None]:
+        """AI2-THOR's SetObjectFilter / ResetObjectFilter: which objects `metadata["objects"]` lists
+        (visibility is still computed for all; the filter only shortens the list)."""
+        if action == "ResetObjectFilter":
+            self._object_filter = None
+            return True, "", None
+        ids = p.get("objectIds")
+        if not isinstance(ids, (list, tuple)) or not all(isinstance(i, str) for i in ids):
+            raise ValueError("SetObjectFilter needs objectIds, a list of object ids")
+        self._object_filter = frozenset(ids)
+        return True, "", None
+
     def _move(self, magnitude: float, turn: float) -> tuple[bool, str, None]:
         forward, lateral = magnitude, 0.0
         if self.stochastic:
@@ -473,6 +487,8 @@ class EmbeddedController:
         d = _distances(cur.centres, self.x, AGENT_HEIGHT, self.z).tolist()
         vis = self._visible.tolist()
         objects = [{**o, "visible": v, "distance": dist} for o, v, dist in zip(cur.static_objects, vis, d)]
+        if self._object_filter is not None:
+            objects = [o for o in objects if o["objectId"] in self._object_filter]
         metadata = {
             "agent": {"name": "agent", "position": _xyz(self.x, AGENT_HEIGHT, self.z),
                       "rotation": _xyz(0.0, self.yaw, 0.0), "cameraHorizon": self.horizon, "isStanding": None},
@@ -539,5 +555,7 @@ _HANDLERS: dict[str, tuple[str, tuple[str, ...]]] = {
     "GetShortestPathToPoint": ("_act_path_to_point", ("position", "target", "x", "y", "z", "allowedError")),
     "Pass": ("_act_pass", ()),
     "Done": ("_act_pass", ()),
+    "SetObjectFilter": ("_act_filter", ("objectIds",)),
+    "ResetObjectFilter": ("_act_filter", ()),
     "Stop": ("_act_pass", ()),  # the LoCoBot's Stop: a no-op that succeeds (the task judges it, not the simulator)
 }
