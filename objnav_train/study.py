@@ -193,6 +193,8 @@ def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
             for name, values in ((f"val_{metric}", val), (f"train_{metric}", train),
                                  (f"gap_{metric}", [a - b for a, b in zip(train, val)])):
                 m, lo, hi = mean_ci(values)
+                if not name.startswith("gap"):  # a rate's interval within its range, [0, 1]
+                    lo, hi = max(lo, 0.0) if not math.isnan(lo) else lo, min(hi, 1.0) if not math.isnan(hi) else hi
                 row.update({name: m, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
             row[f"val_{metric}_per_seed"] = json.dumps([round(v, 4) for v in val])
         row["val_episodes"] = len(runs[0]["val"])
@@ -201,6 +203,7 @@ def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
             r = {"scheme": s, "difficulty": d}
             for metric in ("success", "spl"):
                 m, lo, hi = mean_ci([_mean(x["val"], metric, lambda e: e["difficulty"] == d) for x in runs])
+                lo, hi = max(lo, 0.0) if not math.isnan(lo) else lo, min(hi, 1.0) if not math.isnan(hi) else hi
                 r.update({f"val_{metric}": m, f"val_{metric}_ci_low": lo, f"val_{metric}_ci_high": hi})
             r["episodes"] = sum(1 for e in runs[0]["val"] if e["difficulty"] == d)
             diff.append(r)
