@@ -96,7 +96,7 @@ class Scan:
         self._schemas: dict[int, str] = {}
         self._channels: dict[int, tuple[str, str]] = {}
         self._expected_index: dict[int, list[tuple[int, int]]] | None = None  # of the chunk just read
-        self._outside: list[tuple[str, int]] = []  # non-chunk records of the data section
+        self._outside: list[tuple[str, int]] = []  # Header, Schema and Channel records of the data section
         self._limit = self._data_limit()
         self._summary_problem: Problem | None = None
         self._trusted = False  # schemas and channels come from a summary that checked out
@@ -197,7 +197,8 @@ class Scan:
                                            "messages are skipped")
                 return False, computed
         inner = records if isinstance(records, memoryview) else memoryview(records)
-        messages, expected, q = [], {}, 0
+        messages, q = [], 0
+        expected: dict | None = {} if self.check_crc else None  # what its message indexes must say
         while q < size:  # parse all before yielding any: a chunk is read whole or not at all
             if q + 9 > size:
                 self._damage(pos, "Chunk", f"a record inside it is cut at chunk offset {q}")
@@ -211,7 +212,8 @@ class Scan:
                 if op == OP_MESSAGE:
                     cid, _seq, log_time = _MSG_HEAD.unpack_from(inner, a)[:3]
                     messages.append((cid, a + _MSG_HEAD.size, b, log_time))
-                    expected.setdefault(cid, []).append((log_time, q))
+                    if expected is not None:
+                        expected.setdefault(cid, []).append((log_time, q))
                 elif op in (OP_SCHEMA, OP_CHANNEL):
                     self._register(inner, op, a)
             except (struct.error, UnicodeDecodeError):
@@ -219,7 +221,7 @@ class Scan:
                 return False, computed
             q = b
         self.chunks += 1
-        self._expected_index = expected if self.check_crc else None
+        self._expected_index = expected
         for cid, a, b, log_time in messages:
             topic, schema = self._channels.get(cid, ("", ""))
             yield topic, schema, inner[a:b], log_time
@@ -238,7 +240,8 @@ class Scan:
     def _outside_record(self, op: int, pos: int, stop: int) -> bool:
         """A record of the data section outside the chunks; False when it is damaged."""
         buf, a = self._buf, pos + 9
-        self._outside.append((RECORD_NAMES[op], pos))
+        if op != OP_MESSAGE_INDEX:  # those are checked against their chunk; the rest only by the data CRC
+            self._outside.append((RECORD_NAMES[op], pos))
         try:
             if op == OP_MESSAGE_INDEX:
                 cid, n = _U16.unpack_from(buf, a)[0], _U32.unpack_from(buf, a + 2)[0]

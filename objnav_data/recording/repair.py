@@ -52,11 +52,20 @@ def _is_part(path: Path) -> bool:
 
 
 def file_state(path: Path, directory: Path) -> FileState:
+    return _read_state(path, directory)[0]
+
+
+def _read_state(path: Path, directory: Path) -> tuple[FileState, RecordedEpisode | None]:
+    """The file's state and what was read of it (None for a corrupt file)."""
     rel = str(path.relative_to(directory))
     try:
         ep = read_episode(path, frames=False, salvage=True)
     except RecordingError as exc:
-        return FileState(rel, "corrupt", 0, str(exc).removeprefix(f"{path}: "))
+        return FileState(rel, "corrupt", 0, str(exc).removeprefix(f"{path}: ")), None
+    return _state(ep, path, rel), ep
+
+
+def _state(ep: RecordedEpisode, path: Path, rel: str) -> FileState:
     n = len(ep.steps["step"])
     if ep.integrity == "damaged" or (ep.integrity == "cut" and not _is_part(path)):
         return FileState(rel, "damaged", n, ep.problems[0])
@@ -105,9 +114,10 @@ def _salvage_summary(ep: RecordedEpisode, dropped: int):
                            target_seen=bool(steps["target_seen"].any()) if n else False, dropped_steps=dropped)
 
 
-def repair_file(path: Path) -> tuple[Path, str]:
-    """Rewrite a cut or damaged file as `NAME.mcap` from its intact chunks; (the file, what was done)."""
-    ep = read_episode(path, frames=False, salvage=True)
+def repair_file(path: Path, ep: RecordedEpisode | None = None) -> tuple[Path, str]:
+    """Rewrite a cut or damaged file as `NAME.mcap` from its intact chunks; (the file, what was done).
+    `ep`: the file as `read_episode(path, frames=False, salvage=True)` gave it, when already read."""
+    ep = ep if ep is not None else read_episode(path, frames=False, salvage=True)
     final = path.with_name(path.name.lstrip(".").removesuffix(".part"))
     if ep.integrity == "complete":  # finished, killed before the rename: the file is whole
         os.replace(path, final)
@@ -163,7 +173,7 @@ def repair(directory: str | Path) -> RepairReport:
     directory = Path(directory)
     report = RepairReport()
     for path in episode_files(directory):
-        state = file_state(path, directory)
+        state, ep = _read_state(path, directory)
         if state.state == "complete" and not _is_part(path) or state.state == "repaired":
             continue
         if state.state == "corrupt":
@@ -175,7 +185,7 @@ def repair(directory: str | Path) -> RepairReport:
                 report.left.append(f"{state.file}: {state.detail}")
             continue
         try:
-            report.repaired.append(repair_file(path))
+            report.repaired.append(repair_file(path, ep))
         except RecordingError as exc:
             report.left.append(str(exc))
         except OSError as exc:
