@@ -5,7 +5,8 @@ each run's best checkpoint evaluated on the task's whole val set, and the compar
 `objnav-train study CONFIG --out DIR [--seeds 3] [--schemes a,b,...]`. Resumable run by run: a run
 with `done.json` is skipped, a cut one continues from its last checkpoint (the exact resume of
 `objnav-train --resume`), and evaluations are cached per checkpoint. Outputs under DIR:
-`runs/SCHEME/seedK/` (each run), `table.csv|parquet` (per scheme), `by_difficulty.csv`,
+`runs/SCHEME/seedK/` (each run), `agents/SCHEME.pt` (the best seed's agent, slim: the study's results
+stay reportable with every `checkpoints/` folder deleted), `table.csv|parquet` (per scheme), `by_difficulty.csv`,
 `by_distance.csv`, `learning_curves.png`, `success_vs_distance.png`, `trajectories.png` and
 `trajectories.rrd` (each scheme's best agent on the same val episodes), `study.json`.
 """
@@ -24,7 +25,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from objnav_data.dataset.task import DIFFICULTIES
-from objnav_data.env import make_env
+from objnav_data.env import episode_set_for, make_env
 from objnav_data.env.policies import RandomPolicy
 from objnav_data.env.rewards import SCHEMES, reward_config
 from objnav_data.errors import ObjnavError
@@ -110,7 +111,8 @@ def run_all(base: TrainConfig, settings: StudySettings, log=print, until_update:
     """Train every run not done yet (`settings.parallel` at once, each in its own process); True when
     all are done. With `until_update` (serial only), the first run that is not done stops at that update
     and the study stops there (an interruption, for tests)."""
-    runs = [(s, k) for s in settings.schemes for k in range(settings.seeds)]
+    # seed-major: a study cut short still has every scheme at its first seeds
+    runs = [(s, k) for k in range(settings.seeds) for s in settings.schemes]
     todo = []
     for n, (scheme, seed) in enumerate(runs, 1):
         cfg = run_config(base, settings, scheme, seed)
@@ -136,18 +138,66 @@ def _checkpoint(run: Path) -> Path:
     return best if best.exists() else run / "checkpoints" / "latest.pt"
 
 
+def _digest(path: Path) -> str:
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()[:16]
+
+
+def agent_file(run: Path) -> Path:
+    """The run's best agent: its checkpoint, or once the checkpoints are gone (a study's committed
+    results keep no checkpoints), the slim copy `agents/SCHEME.pt` written for the scheme's best seed."""
+    ckpt = _checkpoint(run)
+    if ckpt.exists():
+        return ckpt
+    slim = run.parents[2] / "agents" / f"{run.parent.name}.pt"
+    if slim.exists() and _slim_source(slim) == f"{run.parent.name}/{run.name}":
+        return slim
+    raise ObjnavError(f"{run}: no checkpoint (checkpoints/ is gone) and agents/{slim.name} is another seed's; "
+                      "re-train this run (delete its done.json) to draw or re-evaluate it")
+
+
+def _slim_source(path: Path) -> str:
+    import torch
+
+    return torch.load(path, map_location="cpu", weights_only=False).get("study_source", "")
+
+
+def write_slim_agent(run: Path, out: Path) -> Path:
+    """`out/agents/SCHEME.pt`: the run's best agent alone (weights, model, config, counters; no
+    optimizer or sampler state), small enough to commit and loadable by `objnav-train eval`."""
+    from .checkpoint import load, save
+
+    path = out / "agents" / f"{run.parent.name}.pt"
+    ckpt = _checkpoint(run)
+    if not ckpt.exists():  # checkpoints gone: the slim copy must already be this run's
+        agent_file(run)
+        return path
+    state = load(ckpt, "study")
+    keep = {k: state[k] for k in ("config", "model", "agent", "update", "env_steps", "best_val") if k in state}
+    save(path, {**keep, "study_source": f"{run.parent.name}/{run.name}"})
+    return path
+
+
 def evaluate_run(run: Path, split: str, episodes: int | None) -> list[dict]:
-    """The run's best checkpoint on `split` (cached beside the run, keyed by the checkpoint's bytes)."""
+    """The run's best checkpoint on `split`, cached beside the run and keyed by the checkpoint's bytes;
+    a run whose checkpoints are gone (committed results) answers from its cache."""
     from .checkpoint import load_agent
     from .evaluate import evaluate_agent
 
-    ckpt = _checkpoint(run)
-    key = f"{ckpt.name}:{ckpt.stat().st_size}:{ckpt.stat().st_mtime_ns}:{episodes}"
     cache = run / f"study_eval_{split}.parquet"
-    if cache.exists():
-        table = pq.read_table(cache)
-        if (table.schema.metadata or {}).get(b"key", b"").decode() == key:
-            return table.to_pylist()
+    ckpt = _checkpoint(run)
+    cached = pq.read_table(cache) if cache.exists() else None
+    stored = (cached.schema.metadata or {}).get(b"key", b"").decode() if cached is not None else ""
+    if not ckpt.exists():
+        if cached is not None and stored.endswith(f":{episodes}"):
+            return cached.to_pylist()
+        raise ObjnavError(f"{run}: no checkpoint and no cached {split} evaluation of {episodes or 'all'} episodes; "
+                          "re-train this run (delete its done.json)")
+    key = f"{_digest(ckpt)}:{episodes}"
+    if cached is not None and stored == key:
+        return cached.to_pylist()
     agent, cfg, _ = load_agent(ckpt)
     rows = evaluate_agent(agent, cfg.val_env(split), episodes=episodes, seed=cfg.seed + 777)["rows"]
     table = pa.Table.from_pylist(rows).replace_schema_metadata({"key": key})
@@ -180,6 +230,11 @@ def _mean(rows: list[dict], key: str, where=None) -> float:
     return float(np.mean(sel)) if sel else math.nan
 
 
+def _rate_range(bound: float) -> float:
+    """An interval bound of a rate kept within [0, 1] (NaN stays NaN: no interval)."""
+    return float(np.clip(bound, 0.0, 1.0))
+
+
 def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
     """`per_run[(scheme, seed)] = {"val": rows, "train": rows}` -> the study's tables."""
     schemes = list(dict.fromkeys(s for s, _ in per_run))
@@ -193,8 +248,8 @@ def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
             for name, values in ((f"val_{metric}", val), (f"train_{metric}", train),
                                  (f"gap_{metric}", [a - b for a, b in zip(train, val)])):
                 m, lo, hi = mean_ci(values)
-                if not name.startswith("gap"):  # a rate's interval within its range, [0, 1]
-                    lo, hi = max(lo, 0.0) if not math.isnan(lo) else lo, min(hi, 1.0) if not math.isnan(hi) else hi
+                if not name.startswith("gap"):
+                    lo, hi = _rate_range(lo), _rate_range(hi)
                 row.update({name: m, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
             row[f"val_{metric}_per_seed"] = json.dumps([round(v, 4) for v in val])
         row["val_episodes"] = len(runs[0]["val"])
@@ -203,7 +258,7 @@ def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
             r = {"scheme": s, "difficulty": d}
             for metric in ("success", "spl"):
                 m, lo, hi = mean_ci([_mean(x["val"], metric, lambda e: e["difficulty"] == d) for x in runs])
-                lo, hi = max(lo, 0.0) if not math.isnan(lo) else lo, min(hi, 1.0) if not math.isnan(hi) else hi
+                lo, hi = _rate_range(lo), _rate_range(hi)
                 r.update({f"val_{metric}": m, f"val_{metric}_ci_low": lo, f"val_{metric}_ci_high": hi})
             r["episodes"] = sum(1 for e in runs[0]["val"] if e["difficulty"] == d)
             diff.append(r)
@@ -309,13 +364,12 @@ def trajectories(base: TrainConfig, settings: StudySettings, best: dict[str, Pat
     from .checkpoint import load_agent
     from .evaluate import evaluate_agent, spread_indices
 
-    n_val = len(make_env(base.val_env("val")).episodes)
-    picks = spread_indices(n_val, settings.trajectories)
+    picks = spread_indices(len(episode_set_for(base.val_env("val"))), settings.trajectories)
     folder = out / "trajectories"
     shutil.rmtree(folder, ignore_errors=True)
     files = []
     for scheme, run in best.items():
-        agent, cfg, _ = load_agent(_checkpoint(run))
+        agent, cfg, _ = load_agent(agent_file(run))
         rec = folder / scheme
         evaluate_agent(agent, cfg.val_env("val"), indices=picks, seed=cfg.seed + 777, record=str(rec),
                        policy_name=scheme)
@@ -348,12 +402,13 @@ def run_study(base: TrainConfig, settings: StudySettings, log=print, until_updat
             run = Path(run_config(base, settings, scheme, seed).out)
             if not (run / "done.json").exists():  # only with report: runs still to train are left out
                 continue
-            log(f"evaluating {scheme} seed {seed} ({_checkpoint(run).name}) on the whole val set...")
+            log(f"evaluating {scheme} seed {seed} on the whole val set...")
             per_run[(scheme, seed)] = {"val": evaluate_run(run, "val", None),
                                        "train": evaluate_run(run, "train", settings.train_episodes)}
             seeds.append((seed, _mean(per_run[(scheme, seed)]["val"], "success")))
         if seeds:
             best[scheme] = Path(run_config(base, settings, scheme, max(seeds, key=lambda s: s[1])[0]).out)
+            log(f"best {scheme} agent: {write_slim_agent(best[scheme], out)}")
     if not per_run:
         raise ObjnavError(f"{out}: no finished run to report yet; run the study without --report")
     random_rows = random_baseline(base, settings.random_repeats)
@@ -378,15 +433,22 @@ def _env_summary(cfg: TrainConfig) -> dict:
             "max_steps": e.max_steps, "model": cfg.model.name}
 
 
+def _known(value) -> bool:
+    return value is not None and not (isinstance(value, float) and math.isnan(value))
+
+
+def _cell(row: dict, key: str) -> str:
+    """`mean [low, high]`, the mean alone without an interval, `-` without a value."""
+    m, lo, hi = row.get(key), row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high")
+    if not _known(m):
+        return "-"
+    return f"{m:.3f}" + (f" [{lo:.3f}, {hi:.3f}]" if _known(lo) else "")
+
+
 def format_table(rows: list[dict]) -> str:
     lines = [f"{'scheme':<26} {'seeds':>5}  {'val success (95% CI)':>26}  {'val SPL (95% CI)':>26}  {'gap':>7}"]
     for r in rows:
-        def cell(k):
-            m, lo, hi = r.get(k), r.get(f"{k}_ci_low"), r.get(f"{k}_ci_high")
-            if m is None or (isinstance(m, float) and math.isnan(m)):
-                return "-"
-            return f"{m:.3f}" + (f" [{lo:.3f}, {hi:.3f}]" if lo is not None and not math.isnan(lo) else "")
-        gap = r.get("gap_success")
-        lines.append(f"{r['scheme']:<26} {r['seeds']:>5}  {cell('val_success'):>26}  {cell('val_spl'):>26}  "
-                     f"{(f'{gap:+.3f}' if gap is not None and not math.isnan(gap) else '-'):>7}")
+        gap = f"{r['gap_success']:+.3f}" if _known(r.get("gap_success")) else "-"
+        lines.append(f"{r['scheme']:<26} {r['seeds']:>5}  {_cell(r, 'val_success'):>26}  {_cell(r, 'val_spl'):>26}  "
+                     f"{gap:>7}")
     return "\n".join(lines)

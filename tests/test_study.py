@@ -92,6 +92,21 @@ def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
     per_seed = json.loads(table[1]["val_success_per_seed"])
     got = pq.read_table(tmp_path / "eval" / "eval_episodes.parquet").column("success").to_pylist()
     assert sum(got) / len(got) == pytest.approx(per_seed[1], abs=1e-4) and len(got) == 4
+    # committed results keep no checkpoints: the study still reports from its caches and slim agents,
+    # and the slim agent of a scheme evaluates to its best seed's figure
+    import shutil
+
+    full = (run / "checkpoints" / "latest.pt").stat().st_size
+    for folder in out.glob("runs/*/*/checkpoints"):
+        shutil.rmtree(folder)
+    rows = run_study(base, settings, log=lines.append, report=True)["rows"]
+    assert [(r["scheme"], r["val_success_per_seed"]) for r in rows[:2]] == [
+        (r["scheme"], r["val_success_per_seed"]) for r in table[:2]]
+    slim = out / "agents" / "explore-till-seen-count.pt"
+    assert slim.stat().st_size < full / 2  # no optimizer or sampler state
+    assert train_main(["eval", str(slim), "--out", str(tmp_path / "eval_slim")]) == 0
+    got = pq.read_table(tmp_path / "eval_slim" / "eval_episodes.parquet").column("success").to_pylist()
+    assert sum(got) / len(got) == pytest.approx(max(per_seed), abs=1e-4)
 
 
 def test_parallel_runs_train_what_serial_runs_train(tmp_path):
