@@ -7,7 +7,11 @@ procedural_scenes=1` for `--set env.procedural_scenes=1`), and matched by the re
 The throughput work then replaced the GRU's packed-segment path with a masked step loop (within
 3e-7 of it, 2.6x faster): with the old path put back, all seven digests still matched the
 pre-redesign ones; with the new one the two scripted recordings match and the five that depend
-on learnt weights (the live run's recording, the four runs) were written anew. The first wave's
+on learnt weights (the live run's recording, the four runs) were written anew. The AI2-THOR
+compatibility work (issue 17) clamps LookUp/LookDown at the camera's limits and succeeds, as AI2-THOR
+does, where the embedded controller used to fail: the random and the live recordings were written
+anew, and a step-by-step comparison with the old code showed only `last_action_success` of those
+clamped looks changed (2 steps of 32 in the random recording); the weights' digests stayed. The first wave's
 agent and env processes are pinned below, so the CPU defaults can move without touching this.
 """
 

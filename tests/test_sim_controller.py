@@ -109,14 +109,14 @@ def test_horizon_limits(ctrl):
     ctrl.step("TeleportFull", x=x, y=AGENT_HEIGHT, z=z, rotation=0, horizon=0, standing=True)
     assert ctrl.step("LookDown").metadata["agent"]["cameraHorizon"] == 30
     assert ctrl.step("LookDown").metadata["agent"]["cameraHorizon"] == 60
-    e = ctrl.step("LookDown")
-    assert not e.metadata["lastActionSuccess"] and e.metadata["agent"]["cameraHorizon"] == 60
-    assert "outside [-30, 60]" in e.metadata["errorMessage"]
+    e = ctrl.step("LookDown")  # AI2-THOR clamps the camera (60 deg down, 30 up) and succeeds
+    assert e.metadata["lastActionSuccess"] and e.metadata["agent"]["cameraHorizon"] == 60
     for _ in range(3):
         ctrl.step("LookUp")
     assert ctrl.last_event.metadata["agent"]["cameraHorizon"] == -30
     e = ctrl.step("LookUp")
-    assert not e.metadata["lastActionSuccess"] and e.metadata["agent"]["cameraHorizon"] == -30
+    assert e.metadata["lastActionSuccess"] and e.metadata["agent"]["cameraHorizon"] == -30
+    assert ctrl.step("LookDown", degrees=45).metadata["agent"]["cameraHorizon"] == 15
 
 
 def test_blocked_move_fails_and_keeps_pose(ctrl):
@@ -143,15 +143,34 @@ def test_blocked_move_fails_and_keeps_pose(ctrl):
     assert np.array_equal(fresh.last_event.frame, frame_before)  # a re-render gives the same pixels
 
 
-def test_unknown_action_and_bad_parameter_fail_without_raising(ctrl):
-    e = ctrl.step("Fly")
-    assert not e.metadata["lastActionSuccess"] and "Invalid action: 'Fly'" in e.metadata["errorMessage"]
-    e = ctrl.step("MoveAhead", moveMagnitude="far")
-    assert not e.metadata["lastActionSuccess"] and "moveMagnitude must be a finite number" in e.metadata["errorMessage"]
-    e = ctrl.step("RotateLeft", dgrees=30)
-    assert not e.metadata["lastActionSuccess"] and "unknown parameter" in e.metadata["errorMessage"]
+def test_invalid_calls_raise_as_ai2thor_and_failures_do_not(ctrl):
+    """AI2-THOR's step raises ValueError for an invalid action, a missing or an invalid argument (the
+    event keeps `errorCode`); a failed action only sets lastActionSuccess, unless raise_for_failure."""
+    for call, code, words in [(dict(action="Fly"), "InvalidAction", "Invalid action: 'Fly'"),
+                              (dict(action="MoveRight"), "InvalidAction", "Invalid action"),  # not a LoCoBot move
+                              (dict(action="MoveAhead", moveMagnitude="far"), "InvalidArgument", "finite number"),
+                              (dict(action="RotateLeft", dgrees=30), "InvalidArgument", "unknown parameter"),
+                              (dict(action="TeleportFull", y=0.9, z=1.0), "MissingArguments", "'x'"),
+                              (dict(action="RotateLeft", agentId=1), "InvalidArgument", "one agent")]:
+        with pytest.raises(ValueError, match=words):
+            ctrl.step(**call)
+        m = ctrl.last_event.metadata
+        assert not m["lastActionSuccess"] and m["errorCode"] == code, call
     e = ctrl.step("TeleportFull", x=-100.0, y=0.9, z=-100.0, rotation=0, horizon=0, standing=True)
     assert not e.metadata["lastActionSuccess"] and "not a valid agent position" in e.metadata["errorMessage"]
+    assert e.metadata["errorCode"] == ""
+    with pytest.raises(RuntimeError, match="not a valid agent position"):
+        ctrl.step("TeleportFull", x=-100.0, y=0.9, z=-100.0, rotation=0, horizon=0, raise_for_failure=True)
+    assert ctrl.step("Pass").metadata["errorCode"] == ""
+
+
+def test_teleport_reports_the_y_it_was_given(ctrl):
+    """The challenge's SPL compares positions exactly: a zero-length success must stay zero-length."""
+    x, z = _open_spot(ctrl)
+    y = 0.9009996652603149  # the dataset's initial y
+    e = ctrl.step("TeleportFull", x=x, y=y, z=z, rotation=0, horizon=30, standing=True)
+    assert e.metadata["agent"]["position"] == {"x": x, "y": y, "z": z} and e.metadata["agent"]["isStanding"]
+    assert ctrl.step("RotateLeft").metadata["agent"]["position"]["y"] == y
 
 
 def test_noise_only_when_stochastic():
@@ -260,8 +279,6 @@ def test_stop_agent_id_and_reachable_grid_size(ctrl):
     e = ctrl.step(action="Stop")
     assert e.metadata["lastActionSuccess"] and e.metadata["agent"]["position"] == before  # a no-op that succeeds
     assert ctrl.step(action="RotateLeft", agentId=0).metadata["lastActionSuccess"]
-    bad = ctrl.step(action="RotateLeft", agentId=1)
-    assert not bad.metadata["lastActionSuccess"] and "one agent" in bad.metadata["errorMessage"]
     assert ctrl.step(action="GetReachablePositions", gridSize=0.25).metadata["actionReturn"]
     wrong = ctrl.step(action="GetReachablePositions", gridSize=0.5)
     assert not wrong.metadata["lastActionSuccess"] and "0.25" in wrong.metadata["errorMessage"]
@@ -275,7 +292,46 @@ def test_object_filter(ctrl):
     assert e.metadata["lastActionSuccess"] and [o["objectId"] for o in e.metadata["objects"]] == keep
     assert [o["objectId"] for o in ctrl.step(action="RotateLeft").metadata["objects"]] == keep  # it stays
     assert len(ctrl.step(action="ResetObjectFilter").metadata["objects"]) == len(every)
-    bad = ctrl.step(action="SetObjectFilter", objectIds="nope")
-    assert not bad.metadata["lastActionSuccess"] and "objectIds" in bad.metadata["errorMessage"]
+    with pytest.raises(ValueError, match="objectIds"):
+        ctrl.step(action="SetObjectFilter", objectIds="nope")
     ctrl.step(action="SetObjectFilter", objectIds=keep)
     assert len(ctrl.reset().metadata["objects"]) == len(every)  # a reset starts unfiltered
+
+
+def test_objectnav_expert_action_reaches_the_target():
+    """AI2-THOR's ObjectNavExpertAction (AllenAct's expert): following it ends with the target in view."""
+    c = EmbeddedController("Procedural_Val2", agentType="deterministic", width=48, height=48)
+    reached = 0
+    for target, (x, z) in zip(TARGET_TYPES[:4], c.navigation.reachable_positions()[::40]):
+        c.step("TeleportFull", x=x, y=AGENT_HEIGHT, z=z, rotation=0, horizon=0, standing=True)
+        for _ in range(200):
+            e = c.step("ObjectNavExpertAction", objectType=target)
+            assert e.metadata["lastActionSuccess"]
+            if e.metadata["actionReturn"] is None:
+                break
+            assert e.metadata["actionReturn"] in ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown")
+            c.step(e.metadata["actionReturn"])
+        seen = any(o["visible"] and o["objectType"] == target for o in c.last_event.metadata["objects"])
+        reached += seen
+    assert reached >= 3
+    assert not c.step("ObjectNavExpertAction", objectType="Toaster").metadata["lastActionSuccess"]
+    with pytest.raises(ValueError, match="missing argument"):
+        c.step("ObjectNavExpertAction")
+
+
+def test_randomize_materials_changes_the_looks_until_reset(ctrl):
+    ctrl.reset()
+    before = ctrl.step("Pass").frame.copy()
+    e = ctrl.step("RandomizeMaterials")
+    assert e.metadata["lastActionSuccess"] and not np.array_equal(e.frame, before)
+    again = ctrl.step("RandomizeMaterials").frame
+    assert not np.array_equal(again, e.frame)  # new colours each time
+    assert np.array_equal(ctrl.reset().frame, before)  # a reset brings the scene's own materials back
+    # AllenAct's keywords: renderImage on any action, force_action on a teleport
+    assert ctrl.step("ResetObjectFilter", renderImage=False).metadata["lastActionSuccess"]
+    i, j = np.argwhere(~ctrl.navigation.reachable)[len(ctrl.navigation.reachable) // 2]
+    x, z = ctrl.scene.centre_of(i, j)
+    assert not ctrl.step("TeleportFull", x=x, y=AGENT_HEIGHT, z=z, rotation=0, horizon=0).metadata["lastActionSuccess"]
+    assert ctrl.step("TeleportFull", x=x, y=AGENT_HEIGHT, z=z, rotation=0, horizon=0,
+                     force_action=True).metadata["lastActionSuccess"]
+    ctrl.reset()

@@ -15,8 +15,27 @@ from objnav_data.sim.robothor_check import check_scene
 def test_geodesics_match_dataset(robothor_dir, scene, split, minimum):
     r = check_scene(scene, robothor_dir, (split,))
     assert r.starts_reachable == r.episodes
-    assert r.fraction_within >= minimum
-    assert 0.97 < r.median_ratio < 1.06
+    assert r.fraction_within >= minimum and r.path_fraction_within >= minimum
+    assert 0.97 < r.median_ratio < 1.06 and 0.97 < r.path_median_ratio < 1.06
+
+
+def test_one_object_per_scene_and_target_type(robothor_dir):
+    """RoboTHOR has one object of each target type per scene (the dataset names it); so do the
+    approximations, and GetShortestPath to it ends on one of its episodes' path ends."""
+    for name in ("FloorPlan_Val1_1", "FloorPlan_Val3_5", "FloorPlan_Train4_2"):
+        split = "val" if "Val" in name else "train"
+        episodes = load_file(robothor_dir / split / "episodes" / f"{name}.json.gz", split)
+        c = EmbeddedController(name, dataset_dir=robothor_dir, width=32, height=24)
+        types = [o["objectType"] for o in c.last_event.metadata["objects"]]
+        assert sorted(types) == sorted({e.object_type for e in episodes})  # each exactly once
+        ends = {e.object_type: set() for e in episodes}
+        for e in episodes:
+            ends[e.object_type].add((round(e.shortest_path[-1][0], 3), round(e.shortest_path[-1][2], 3)))
+        for e in episodes[::15]:
+            x, _, z = e.initial_position
+            corners = c.step("GetShortestPath", objectType=e.object_type,
+                             position={"x": x, "y": 0.0, "z": z}).metadata["actionReturn"]["corners"]
+            assert (round(corners[-1]["x"], 3), round(corners[-1]["z"], 3)) in ends[e.object_type]
 
 
 def test_real_episode_runs_in_embedded_controller(robothor_dir):
@@ -44,4 +63,4 @@ def test_sim_check_command(robothor_dir, capsys):
 
     report = json.loads(capsys.readouterr().out)
     assert report["val"]["scenes"] == 1 and report["val"]["episodes"] == 120
-    assert report["val"]["fraction_within"] >= 0.9
+    assert report["val"]["fraction_within"] >= 0.9 and report["val"]["path_fraction_within"] >= 0.9

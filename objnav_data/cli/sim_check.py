@@ -1,8 +1,9 @@
 """`objnav-data sim-check DATASET_DIR`: the embedded RoboTHOR approximation against the dataset.
 
-For each train and val scene: starts reachable, and the share of episodes whose planner
-geodesic (start to the end of the dataset's shortest path) is within 15% of
-`shortest_path_length`. Acceptance: >= 95% over train, >= 90% in every val scene.
+For each train and val scene: starts reachable, and two shares of episodes within 15% of
+`shortest_path_length`: the planner's geodesic from the start to the end of the dataset's path (the
+floor's fit), and the length of `GetShortestPath(objectType)` from the start (the object's fit: the
+call the dataset was made with). Acceptance for both: >= 95% over a split, >= 90% in every val scene.
 """
 
 from __future__ import annotations
@@ -49,8 +50,9 @@ def run(args: argparse.Namespace) -> int:
             rows.append(r)
             if not args.json:
                 print(f"[{split} {k}/{len(names)}] {name:<22} episodes {r.episodes:>5}  starts reachable "
-                      f"{r.starts_reachable:>5}  within {args.tolerance:.0%}: {r.fraction_within:6.1%}  "
-                      f"median geodesic/length {r.median_ratio:.3f}  ({time.perf_counter() - t0:.0f} s)")
+                      f"{r.starts_reachable:>5}  within {args.tolerance:.0%}: to path end {r.fraction_within:6.1%} "
+                      f"(median {r.median_ratio:.3f}), GetShortestPath {r.path_fraction_within:6.1%} "
+                      f"(median {r.path_median_ratio:.3f})  ({time.perf_counter() - t0:.0f} s)")
         n = sum(r.episodes for r in rows)
         results[split] = {
             "scenes": len(rows), "episodes": n,
@@ -58,12 +60,17 @@ def run(args: argparse.Namespace) -> int:
             "fraction_within": sum(r.within for r in rows) / max(n, 1),
             "worst_scene": min(rows, key=lambda r: r.fraction_within).scene if rows else None,
             "worst_scene_fraction": min((r.fraction_within for r in rows), default=0.0),
+            "path_fraction_within": sum(r.path_within for r in rows) / max(n, 1),
+            "path_worst_scene": min(rows, key=lambda r: r.path_fraction_within).scene if rows else None,
+            "path_worst_scene_fraction": min((r.path_fraction_within for r in rows), default=0.0),
         }
     if args.json:
         print(json.dumps(results))
     else:
         for split, r in results.items():
             print(f"{split}: {r['scenes']} scenes, {r['episodes']} episodes, starts reachable "
-                  f"{r['starts_reachable']}/{r['episodes']}, within tolerance {r['fraction_within']:.2%}, "
-                  f"worst scene {r['worst_scene']} {r['worst_scene_fraction']:.1%}")
+                  f"{r['starts_reachable']}/{r['episodes']}; within tolerance: start to path end "
+                  f"{r['fraction_within']:.2%} (worst scene {r['worst_scene']} {r['worst_scene_fraction']:.1%}), "
+                  f"GetShortestPath(objectType) {r['path_fraction_within']:.2%} (worst scene "
+                  f"{r['path_worst_scene']} {r['path_worst_scene_fraction']:.1%})")
     return 0

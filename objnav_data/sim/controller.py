@@ -3,16 +3,19 @@
 Same constructor keys as the challenge's `initialize` block, same action names and parameters,
 same `Event.metadata` keys (`agent.position`, `agent.rotation`, `agent.cameraHorizon`,
 `objects[*].objectId|objectType|position|visible|distance`, `lastActionSuccess`,
-`errorMessage`, `actionReturn`, `sceneName`), so the environment drives this simulator and
-`ai2thor.controller.Controller` through one code path. Failed actions never raise: they set
-`lastActionSuccess=False` and an `errorMessage`, as AI2-THOR does. Bad constructor values and
-unknown scenes raise `SimulatorError` (one line).
+`errorMessage`, `errorCode`, `actionReturn`, `sceneName`), so the environment drives this simulator
+and `ai2thor.controller.Controller` through one code path. As AI2-THOR's `step`: a failed action
+(a blocked move, an unreachable teleport) sets `lastActionSuccess=False` and an `errorMessage`;
+an invalid action, a missing or an invalid argument also sets `errorCode` (`InvalidAction`,
+`MissingArguments`, `InvalidArgument`) and raises `ValueError`; `raise_for_failure=True` raises
+`RuntimeError` for any other failure. Bad constructor values and unknown scenes raise
+`SimulatorError` (one line).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numba
@@ -20,6 +23,7 @@ import numpy as np
 
 from objnav_data.errors import ObjnavError
 from objnav_data.sim import planner
+from objnav_data.sim.expert import ExpertMemory, expert_action
 from objnav_data.sim.navigation import Navigation, build_navigation
 from objnav_data.sim.render import Renderer, horizontal_fov
 from objnav_data.sim.scene import AGENT_HEIGHT, Scene
@@ -28,9 +32,11 @@ from objnav_data.sim.visibility import SceneVisibility, scene_visibility
 DEFAULT_SCENE = "Procedural_Train1"
 HORIZON_MIN, HORIZON_MAX = -30.0, 60.0
 GOAL_MARGIN = 0.15  # goal cells see the target from this much closer than visibilityDistance  # LoCoBot camera: 30 deg up, 60 deg down
-ACTIONS = ("MoveAhead", "MoveBack", "MoveLeft", "MoveRight", "RotateLeft", "RotateRight", "LookUp", "LookDown",
+# the LoCoBot's actions (agentMode="locobot": no MoveLeft / MoveRight, no Crouch / Stand) and the queries
+ACTIONS = ("MoveAhead", "MoveBack", "RotateLeft", "RotateRight", "LookUp", "LookDown",
            "TeleportFull", "Teleport", "GetReachablePositions", "GetShortestPath", "GetShortestPathToPoint",
-           "Pass", "Done", "Stop", "SetObjectFilter", "ResetObjectFilter")
+           "Pass", "Done", "Stop", "SetObjectFilter", "ResetObjectFilter", "ObjectNavExpertAction",
+           "RandomizeMaterials")
 # ai2thor.controller.Controller's build, server and display keywords: accepted and kept in
 # `initialization_parameters`, meaningless offline (no Unity build, no server, no display)
 BUILD_KEYS = ("quality", "fullscreen", "headless", "port", "start_unity", "local_executable_path", "local_build",
@@ -43,6 +49,14 @@ BUILD_KEYS = ("quality", "fullscreen", "headless", "port", "start_unity", "local
 
 class SimulatorError(ObjnavError, ValueError):
     """A bad controller argument or an unknown scene."""
+
+
+class _InvalidCall(Exception):
+    """An action call AI2-THOR rejects with an error code (and `step` raises ValueError for)."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 class Event:
@@ -158,6 +172,7 @@ class EmbeddedController:
         self.seed = seed
         self.dataset_dir = Path(dataset_dir) if dataset_dir is not None else None
         self.rng = np.random.default_rng(seed)
+        self._materials = np.random.default_rng([seed, 1])  # RandomizeMaterials' colours, apart from motion noise
         self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
         self._visible = np.zeros(0, bool)
         self._object_filter: frozenset | None = None  # SetObjectFilter's ids: metadata lists only these
@@ -254,19 +269,22 @@ class EmbeddedController:
         s = self._cur.scene
         x, z = s.start_hint
         self.x, self.z, self.yaw, self.horizon = float(x), float(z), 0.0, 0.0
+        self.y = AGENT_HEIGHT  # reported as a teleport gave it (AI2-THOR echoes the float it was sent)
         self._visible = np.zeros(len(s.objects), bool)
-        self._object_filter = None  # a scene starts unfiltered
+        self._object_filter = None  # a scene starts unfiltered (and with its own materials: _load's renderer)
+        self._expert = ExpertMemory()
         return self._emit("Initialize", True, "", None)
 
     def get_state(self) -> dict:
         """Scene, pose and noise generator: with `set_state`, a controller continues exactly."""
-        return {"scene": self._cur.scene.name, "x": self.x, "z": self.z, "yaw": self.yaw, "horizon": self.horizon,
-                "rng": self.rng.bit_generator.state}
+        return {"scene": self._cur.scene.name, "x": self.x, "y": self.y, "z": self.z, "yaw": self.yaw,
+                "horizon": self.horizon, "rng": self.rng.bit_generator.state}
 
     def set_state(self, state: dict) -> Event:
         if state["scene"] != self._cur.scene.name:
             self.reset(state["scene"])
         self.x, self.z, self.yaw, self.horizon = state["x"], state["z"], state["yaw"], state["horizon"]
+        self.y = state.get("y", AGENT_HEIGHT)
         self.rng = np.random.default_rng()
         self.rng.bit_generator.state = state["rng"]
         return self._emit("Pass", True, "", None)
@@ -286,34 +304,50 @@ class EmbeddedController:
 
     # ----- actions -----
     def step(self, action: str | dict | None = None, **params: object) -> Event:
+        """One action, as `ai2thor.controller.Controller.step` takes it (a name and keywords, or a dict)."""
         if isinstance(action, dict):
             params = {**action, **params}
             action = params.pop("action", None)
-        if "agentId" in params:  # AI2-THOR's multi-agent form; the one agent is 0
-            agent = params.pop("agentId")
-            if agent != 0:
-                return self._emit(action, False, f"agentId {agent!r}: the embedded simulator has one agent (0)", None)
+        raise_for_failure = params.pop("raise_for_failure", False)
+        params.pop("renderImage", None)  # frames are rendered when read: there is nothing to skip
+        if isinstance(params.get("rotation"), (int, float)) and not isinstance(params["rotation"], bool):
+            params["rotation"] = {"x": 0.0, "y": params["rotation"], "z": 0.0}  # as ai2thor's step converts it
+        code = ""
         try:
+            agent = params.pop("agentId", 0)  # AI2-THOR's multi-agent form; the one agent is 0
+            if agent != 0:
+                raise _InvalidCall("InvalidArgument", f"agentId {agent!r}: the embedded simulator has one agent (0)")
             ok, error, ret = self._dispatch(action, params)
-        except (TypeError, ValueError, KeyError) as exc:  # a bad parameter: fail like AI2-THOR, no raise
-            ok, error, ret = False, f"{action}: invalid arguments: {exc}", None
-        return self._emit(action, ok, error, ret)
+        except _InvalidCall as exc:
+            ok, error, ret, code = False, str(exc), None, exc.code
+        event = self._emit(action, ok, error, ret, code)
+        if not ok and code:
+            raise ValueError(error)
+        if not ok and raise_for_failure:
+            raise RuntimeError(error)
+        return event
 
     def _dispatch(self, action: object, p: dict) -> tuple[bool, str, object]:
         """(success, error message, actionReturn) of one action, by the handler table."""
         handler = _HANDLERS.get(action) if isinstance(action, str) else None
         if handler is None:
-            return False, f"Invalid action: {action!r}; the embedded simulator knows {', '.join(ACTIONS)}", None
+            raise _InvalidCall("InvalidAction", f"Invalid action: {action!r}; the embedded LoCoBot knows "
+                                                f"{', '.join(ACTIONS)}")
         name, allowed = handler
         unknown = set(p) - set(allowed)
         if unknown:
-            raise ValueError(f"unknown parameter(s) {sorted(unknown)}; {action} takes {list(allowed)}")
-        return getattr(self, name)(action, p)
+            raise _InvalidCall("InvalidArgument", f"{action}: unknown parameter(s) {sorted(unknown)}; it takes "
+                                                  f"{list(allowed)}")
+        try:
+            return getattr(self, name)(action, p)
+        except KeyError as exc:
+            raise _InvalidCall("MissingArguments", f"{action}: missing argument {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise _InvalidCall("InvalidArgument", f"{action}: invalid arguments: {exc}") from None
 
     def _act_move(self, action: str, p: dict) -> tuple[bool, str, None]:
         m = _positive(p.get("moveMagnitude", self.grid_size), "moveMagnitude")
-        turn = {"MoveAhead": 0.0, "MoveRight": 90.0, "MoveBack": 180.0, "MoveLeft": 270.0}[action]
-        return self._move(m, turn)
+        return self._move(m, 0.0 if action == "MoveAhead" else 180.0)
 
     def _act_rotate(self, action: str, p: dict) -> tuple[bool, str, None]:
         d = _finite(p.get("degrees", self.rotate_step), "degrees")
@@ -325,10 +359,7 @@ class EmbeddedController:
     def _act_look(self, action: str, p: dict) -> tuple[bool, str, None]:
         d = _finite(p.get("degrees", 30.0), "degrees")
         h = self.horizon + (d if action == "LookDown" else -d)
-        if h < HORIZON_MIN - 1e-6 or h > HORIZON_MAX + 1e-6:
-            return False, (f"{action}: camera horizon {h:g} is outside [{HORIZON_MIN:g}, {HORIZON_MAX:g}] "
-                           "(30 deg up, 60 deg down)"), None
-        self.horizon = h
+        self.horizon = min(max(h, HORIZON_MIN), HORIZON_MAX)  # clamped, as AI2-THOR does: 30 deg up, 60 down
         return True, "", None
 
     def _act_teleport(self, action: str, p: dict) -> tuple[bool, str, None]:
@@ -342,9 +373,41 @@ class EmbeddedController:
         horizon = _finite(p.get("horizon", self.horizon), "horizon")
         if not HORIZON_MIN - 1e-6 <= horizon <= HORIZON_MAX + 1e-6:
             return False, f"{action}: horizon {horizon:g} outside [{HORIZON_MIN:g}, {HORIZON_MAX:g}]", None
-        if not self._cur.nav.valid(x, z):
+        forced = p.get("forceAction", p.get("force_action", False))  # AI2-THOR: place it even where it collides
+        if not (self._cur.nav.valid(x, z) or (forced and self._inside(x, z))):
             return False, f"{action}: position ({x:.3f}, {z:.3f}) is not a valid agent position", None
         self.x, self.z, self.yaw, self.horizon = x, z, yaw % 360.0, horizon
+        given = pos.get("y") if "position" in p else p.get("y")
+        self.y = AGENT_HEIGHT if given is None else _finite(given, "y")
+        self._expert = ExpertMemory()  # a new start: the expert forgets blocked moves
+        return True, "", None
+
+    def _inside(self, x: float, z: float) -> bool:
+        i, j = self.scene.cell_of(x, z)
+        return 0 <= i < self.scene.shape[0] and 0 <= j < self.scene.shape[1]
+
+    def _act_expert(self, action: str, p: dict) -> tuple[bool, str, object]:
+        """AI2-THOR's ObjectNavExpertAction: the next action of a shortest path to a visible
+        `objectType` (None once one is in view, or when the expert gives up looking)."""
+        target = p["objectType"]
+        if not any(o.object_type == target for o in self.scene.objects):
+            return False, f"ObjectNavExpertAction: no object of type {target!r} in the scene", None
+        if any(v and o.object_type == target for v, o in zip(self._visible, self.scene.objects)):
+            return True, "", None
+        name = expert_action(self, target, self.last_event.metadata, self._cur.static_objects, self._expert,
+                             can_look=True)
+        return True, "", None if name == "Stop" else name
+
+    def _act_randomize_materials(self, action: str, p: dict) -> tuple[bool, str, None]:
+        """AI2-THOR's RandomizeMaterials: new wall, furniture and floor colours until the next reset
+        (objects keep theirs), drawn from the controller's own material generator."""
+        cur = self._cur
+        s = cur.scene
+        palette = self._materials.uniform(0.3, 0.9, size=s.palette.shape[:1] + (1, 3)).astype(np.float32)
+        palette = np.concatenate([palette, palette * 0.9], axis=1)
+        floors = self._materials.uniform(0.35, 0.8, size=s.floor_palette.shape).astype(np.float32)
+        looks = replace(s, palette=palette, floor_palette=floors)
+        self._cur = replace(cur, renderer=Renderer(looks, self.width, self.height, self.fov, self.render_depth))
         return True, "", None
 
     def _act_reachable(self, action: str, p: dict) -> tuple[bool, str, list]:
@@ -361,14 +424,24 @@ class EmbeddedController:
         if "objectId" in p:
             if p["objectId"] not in [o.object_id for o in self.scene.objects]:
                 return False, f"GetShortestPath: no object with objectId {p['objectId']!r}", None
-            key = ("id", p["objectId"])
+            kind, value = "id", p["objectId"]
         elif "objectType" in p:
             if not any(o.object_type == p["objectType"] for o in self.scene.objects):
                 return False, f"GetShortestPath: no object of type {p['objectType']!r} in the scene", None
-            key = ("type", p["objectType"])
+            kind, value = "type", p["objectType"]
         else:
-            raise ValueError("GetShortestPath needs objectType or objectId")
-        return self._path(key, sx, sz, None)
+            raise KeyError("objectType or objectId")
+        key = ("approach", kind, value)
+        field, sources = self.distance_field(key)
+        corners = planner.path_corners(self._cur.nav, field, sources, sx, sz)
+        if corners is None:
+            return False, f"no path from ({sx:.2f}, {sz:.2f}) to the {value}", None
+        points = self._approach_points(kind, value)
+        if points:  # end on the approach point itself, as a NavMesh path ends on its target
+            end = min(points, key=lambda q: math.dist(q, corners[-1]))
+            if math.dist(end, corners[-1]) > 1e-6:
+                corners.append(end)
+        return True, "", {"corners": [_xyz(x, 0.0, z) for x, z in corners]}
 
     def _act_path_to_point(self, action: str, p: dict) -> tuple[bool, str, object]:
         sx, sz = self._start_of(p)
@@ -447,12 +520,40 @@ class EmbeddedController:
         cur.goal_cache[key] = goal
         return goal
 
+    def _approach_points(self, kind: str, value: str) -> list[tuple[float, float]]:
+        return [q for o in self.scene.objects if (o.object_type if kind == "type" else o.object_id) == value
+                for q in o.approach]
+
+    def approach_sources(self, kind: str, value: str) -> np.ndarray:
+        """Where AI2-THOR's GetShortestPath to an object ends (not the goal cells success uses): the
+        object's approach points, or, for an object without them, the reachable cells nearest it."""
+        cur = self._cur
+        s, nav = cur.scene, cur.nav
+        sources = np.full(s.shape, np.inf)
+        cells = np.argwhere(nav.reachable)
+        cx, cz = s.origin[0] + cells[:, 1] * s.cell, s.origin[1] + cells[:, 0] * s.cell
+        for o in s.objects:
+            if (o.object_type if kind == "type" else o.object_id) != value:
+                continue
+            if o.approach:
+                for x, z in o.approach:
+                    sources = np.minimum(sources, planner.point_sources(nav, x, z))
+            elif len(cells):
+                d = np.hypot(cx - o.position[0], cz - o.position[2])
+                near = d <= d.min() + 1e-6
+                sources[cells[near, 0], cells[near, 1]] = 0.0
+        return sources
+
     def distance_field(self, key: tuple) -> tuple[np.ndarray, np.ndarray]:
-        """(field, sources) for a goal key: ("type", T), ("id", objectId) or ("point", x, z)."""
+        """(field, sources) for a key: ("type", T) or ("id", objectId) for the goal cells (where the
+        object is seen: success, the geodesic reward), ("approach", "type"|"id", value) for where
+        AI2-THOR's GetShortestPath ends, or ("point", x, z)."""
         cur = self._cur
         if key not in cur.field_cache:
             if key[0] == "point":
                 sources = planner.point_sources(cur.nav, key[1], key[2])
+            elif key[0] == "approach":
+                sources = self.approach_sources(key[1], key[2])
             else:
                 sources = np.where(self.goal_cells(key), 0.0, np.inf)
             cur.field_cache[key] = (planner.distance_field(cur.nav, sources), sources)
@@ -478,7 +579,7 @@ class EmbeddedController:
         return True, "", {"corners": [_xyz(x, 0.0, z) for x, z in corners]}
 
     # ----- observation -----
-    def _emit(self, action: object, ok: bool, error: str, ret: object) -> Event:
+    def _emit(self, action: object, ok: bool, error: str, ret: object, code: str = "") -> Event:
         cur = self._cur
         s = cur.scene
         pose = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
@@ -490,13 +591,14 @@ class EmbeddedController:
         if self._object_filter is not None:
             objects = [o for o in objects if o["objectId"] in self._object_filter]
         metadata = {
-            "agent": {"name": "agent", "position": _xyz(self.x, AGENT_HEIGHT, self.z),
-                      "rotation": _xyz(0.0, self.yaw, 0.0), "cameraHorizon": self.horizon, "isStanding": None},
-            "cameraPosition": _xyz(self.x, AGENT_HEIGHT, self.z),
+            "agent": {"name": "agent", "position": _xyz(self.x, self.y, self.z),
+                      "rotation": _xyz(0.0, self.yaw, 0.0), "cameraHorizon": self.horizon, "isStanding": True},
+            "cameraPosition": _xyz(self.x, self.y, self.z),
             "objects": objects,
             "lastAction": action,
             "lastActionSuccess": ok,
             "errorMessage": error,
+            "errorCode": code,
             "actionReturn": ret,
             "sceneName": s.name,
             "screenWidth": self.width,
@@ -509,8 +611,8 @@ class EmbeddedController:
     def _frames_at(self, renderer: Renderer, x: float, z: float, yaw: float, horizon: float) -> tuple:
         """(rgb, depth) at a pose, read-only as AI2-THOR's frames are, so an unchanged pose (a failed
         action) hands out the same arrays again."""
-        key = (id(renderer), x, z, yaw, horizon)
-        if key != self._frame_key:
+        key = (renderer, x, z, yaw, horizon)  # the renderer itself: RandomizeMaterials makes new ones
+        if self._frame_key is None or key[0] is not self._frame_key[0] or key[1:] != self._frame_key[1:]:
             rgb, depth = renderer.render(x, z, AGENT_HEIGHT, yaw, horizon)
             rgb.flags.writeable = False
             if depth is not None:
@@ -543,16 +645,19 @@ def _positive(value: object, name: str) -> float:
 # action -> (handler method, the parameters it takes)
 _MOVE = ("moveMagnitude", "forceAction")
 _TURN = ("degrees", "forceAction")
-_PATH_TO_OBJECT = ("objectType", "objectId", "position", "allowedError")
+_PATH_TO_OBJECT = ("objectType", "objectId", "position", "rotation", "allowedError")
 _HANDLERS: dict[str, tuple[str, tuple[str, ...]]] = {
-    **{a: ("_act_move", _MOVE) for a in ("MoveAhead", "MoveBack", "MoveLeft", "MoveRight")},
+    **{a: ("_act_move", _MOVE) for a in ("MoveAhead", "MoveBack")},
     **{a: ("_act_rotate", _TURN) for a in ("RotateLeft", "RotateRight")},
     **{a: ("_act_look", _TURN) for a in ("LookUp", "LookDown")},
-    **{a: ("_act_teleport", ("x", "y", "z", "position", "rotation", "horizon", "standing", "forceAction"))
-       for a in ("TeleportFull", "Teleport")},
+    **{a: ("_act_teleport", ("x", "y", "z", "position", "rotation", "horizon", "standing", "forceAction",
+                             "force_action")) for a in ("TeleportFull", "Teleport")},
+    "ObjectNavExpertAction": ("_act_expert", ("objectType",)),
+    "RandomizeMaterials": ("_act_randomize_materials", ()),
     "GetReachablePositions": ("_act_reachable", ("gridSize",)),
     "GetShortestPath": ("_act_path_to_object", _PATH_TO_OBJECT),
-    "GetShortestPathToPoint": ("_act_path_to_point", ("position", "target", "x", "y", "z", "allowedError")),
+    "GetShortestPathToPoint": ("_act_path_to_point", ("position", "rotation", "target", "x", "y", "z",
+                                                      "allowedError")),
     "Pass": ("_act_pass", ()),
     "Done": ("_act_pass", ()),
     "SetObjectFilter": ("_act_filter", ("objectIds",)),

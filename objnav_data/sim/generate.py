@@ -1,7 +1,8 @@
 """Write ObjectNav episode datasets for procedural scenes in the RoboTHOR challenge format.
 
 Same `SPLIT/episodes/SCENE.json.gz` layout and fields as the challenge, shortest paths from
-the simulator's planner, so every dataset tool (splits, lengths, the env) reads them as is.
+the simulator's planner (to the nearest cell that sees the target: what success needs), so every
+dataset tool (splits, lengths, the env) reads them as is.
 Targets cycle through the 12 types; starts are reachable cells drawn uniformly, orientation a
 multiple of 30 degrees, horizon 30 as in the challenge data.
 """
@@ -38,11 +39,11 @@ def scene_episodes(controller: EmbeddedController, n: int, seed: int) -> list[di
     while len(episodes) < n:
         target = present[(len(episodes) + offset) % len(present)]
         x, z = cells[int(rng.integers(len(cells)))]
-        event = controller.step("GetShortestPath", objectType=target, position={"x": float(x), "z": float(z)})
-        if not event.metadata["lastActionSuccess"]:
+        # the path to where the target is first seen (the goal cells that success and the geodesic
+        # reward use), not GetShortestPath's path to the object itself
+        corners = controller.shortest_path(target, float(x), float(z))
+        if corners is None:
             continue
-        ret = event.metadata["actionReturn"]
-        corners = [(c["x"], c["z"]) for c in ret["corners"]]
         episodes.append({
             "id": f"{scene.name}_{target}_{counts[target]}",
             "scene": scene.name,
@@ -50,7 +51,7 @@ def scene_episodes(controller: EmbeddedController, n: int, seed: int) -> list[di
             "initial_position": {"x": float(x), "y": AGENT_HEIGHT, "z": float(z)},
             "initial_orientation": int(rng.integers(12)) * 30,
             "initial_horizon": 30,
-            "shortest_path": ret["corners"],
+            "shortest_path": [{"x": float(cx), "y": 0.0, "z": float(cz)} for cx, cz in corners],
             "shortest_path_length": path_length(corners),
         })
         counts[target] += 1

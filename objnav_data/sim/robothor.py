@@ -3,8 +3,10 @@
 Geometry and looks are approximations, not RoboTHOR: the floor grid is rebuilt from the
 dataset (every episode start lies on the 0.25 m grid; every shortest path runs through free
 space, and a cell is free where a path passes within half a cell of its centre), everything
-else is wall, and each target type is placed next to the end points of
-its episodes' shortest paths (ends closer than 1 m are one instance). There is no furniture
+else is wall, and each target type is one object, as in RoboTHOR (the dataset names one target
+object per scene and type): on the wall cell nearest to all of its episodes' path ends (the least
+largest distance), with those ends as its approach points, where `GetShortestPath` to it ends (the
+real paths end where the object comes into view, 0.6 m apart at the median). There is no furniture
 and no distractor, and objects take the embedded catalogue's shapes. What this gives: the real
 challenge episodes (start pose, target, shortest-path length for SPL) run offline, with floor
 outlines close to the real ones.
@@ -90,20 +92,17 @@ def approximate_scene(name: str, dataset_dir: str | Path) -> Scene:
     blocked = np.argwhere(~free)
     blocked_xz = np.stack([ox + blocked[:, 1] * CELL, oz + blocked[:, 0] * CELL], axis=1)
     for object_type in sorted(by_type):
-        for centre in _clusters(np.array(by_type[object_type]), 1.0):
-            kind = OBJECT_KINDS[object_type]
-            d = np.hypot(*(blocked_xz - centre).T)
-            k = int(np.argmin(d))
-            i, j = blocked[k]
-            x, z = blocked_xz[k]
-            if kind.placement == "floor":
-                top[i, j] = base = 0.02  # a low plinth: the cell stays blocked, the object shows
-                material[i, j] = 1
-            else:
-                top[i, j] = base = _SURFACE_HEIGHT
-                material[i, j] = 1
-            obj = make_object(object_type, float(x), base, float(z), 0, len(objects))
-            objects.append(replace(obj, blocks_movement=False))  # its cell already blocks movement
+        ends = np.unique(np.round(np.array(by_type[object_type]), 3), axis=0)
+        kind = OBJECT_KINDS[object_type]
+        worst = np.hypot(blocked_xz[:, None, 0] - ends[None, :, 0], blocked_xz[:, None, 1] - ends[None, :, 1]).max(1)
+        k = int(np.argmin(worst))  # the wall cell whose farthest path end is nearest
+        i, j = blocked[k]
+        x, z = blocked_xz[k]
+        top[i, j] = base = 0.02 if kind.placement == "floor" else _SURFACE_HEIGHT  # a plinth or a surface block
+        material[i, j] = 1
+        obj = make_object(object_type, float(x), base, float(z), 0, len(objects))
+        # its cell already blocks movement; a path to it ends at one of its episodes' ends
+        objects.append(replace(obj, blocks_movement=False, approach=tuple(map(tuple, ends.tolist()))))
     palette = np.array([[(0.82, 0.8, 0.74), (0.75, 0.74, 0.7)], [(0.55, 0.4, 0.26), (0.66, 0.5, 0.34)]],
                        dtype=np.float32)
     return Scene(name=name, origin=(float(ox), float(oz)), cell=CELL, block_top=top, block_material=material,
@@ -151,18 +150,3 @@ def _join_components(free: np.ndarray) -> None:
             free[i1, j] = True
         main = np.concatenate([main, comp])
 
-
-def _clusters(points: np.ndarray, radius: float) -> list[np.ndarray]:
-    """Greedy clustering: each point joins the first cluster whose centre is within `radius`."""
-    centres: list[np.ndarray] = []
-    members: list[list[np.ndarray]] = []
-    for p in points:
-        for c, m in enumerate(members):
-            if np.hypot(*(centres[c] - p)) <= radius:
-                m.append(p)
-                centres[c] = np.mean(m, axis=0)
-                break
-        else:
-            centres.append(p.copy())
-            members.append([p])
-    return centres

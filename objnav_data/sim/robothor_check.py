@@ -1,7 +1,10 @@
-"""How well the approximate RoboTHOR scenes reproduce the dataset's shortest paths.
+"""How well the approximate RoboTHOR scenes reproduce the dataset's shortest paths, two measures.
 
-For every episode: is the start reachable, and is the planner's geodesic from the start to the
-end of the dataset's shortest path within a tolerance (15%) of `shortest_path_length`?
+For every episode: is the start reachable; is the planner's geodesic from the start to the end of
+the dataset's shortest path within a tolerance (15%) of `shortest_path_length` (the floor's fit:
+`within`); and is the length of `GetShortestPath(objectType)` from the start, the call the dataset
+was made with and clients such as AllenAct take as the optimum, within it (the object's fit:
+`path_within`). Episodes with a zero-length path count when the start is the end (within a cell).
 """
 
 from __future__ import annotations
@@ -12,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from objnav_data.sim import planner
-from objnav_data.sim.navigation import build_navigation
-from objnav_data.sim.robothor import approximate_scene, scene_episodes
+from objnav_data.sim.controller import EmbeddedController
+from objnav_data.sim.robothor import scene_episodes
 
 
 @dataclass(frozen=True)
@@ -21,22 +24,36 @@ class SceneCheck:
     scene: str
     episodes: int
     starts_reachable: int
-    within: int  # geodesic within tolerance of shortest_path_length
+    within: int  # start-to-path-end geodesic within tolerance of shortest_path_length
     median_ratio: float
+    path_within: int  # GetShortestPath(objectType) length within tolerance of shortest_path_length
+    path_median_ratio: float
 
     @property
     def fraction_within(self) -> float:
         return self.within / self.episodes
 
+    @property
+    def path_fraction_within(self) -> float:
+        return self.path_within / self.episodes
+
+
+def _fits(length: float, measured: float, tolerance: float) -> tuple[bool, float]:
+    """(within tolerance, ratio): a zero-length path fits when the measure is at most one cell."""
+    if length < 1e-6:
+        good = measured <= 0.25
+        return good, 1.0 if good else np.inf
+    return abs(measured - length) <= tolerance * length, measured / length
+
 
 def check_scene(scene_name: str, dataset_dir: str | Path, splits: tuple[str, ...] | None = None,
                 tolerance: float = 0.15) -> SceneCheck:
-    scene = approximate_scene(scene_name, dataset_dir)
-    nav = build_navigation(scene)
+    ctrl = EmbeddedController(scene_name, dataset_dir=dataset_dir, width=16, height=16)
+    scene, nav = ctrl.scene, ctrl.navigation
     episodes = [e for e in scene_episodes(scene_name, dataset_dir) if splits is None or e.split in splits]
     fields: dict[tuple[float, float], np.ndarray] = {}
-    reachable = within = 0
-    ratios = []
+    reachable = within = path_within = 0
+    ratios, path_ratios = [], []
     for e in episodes:
         sx, sz = e.initial_position[0], e.initial_position[2]
         i, j = scene.cell_of(sx, sz)
@@ -45,13 +62,15 @@ def check_scene(scene_name: str, dataset_dir: str | Path, splits: tuple[str, ...
         end = (round(e.shortest_path[-1][0], 3), round(e.shortest_path[-1][2], 3))
         if end not in fields:
             fields[end] = planner.distance_field(nav, planner.point_sources(nav, *end))
-        g = planner.distance_at(nav, fields[end], sx, sz)
-        length = e.shortest_path_length
-        if length < 1e-6:
-            good = g <= 0.25  # a zero-length path: the start must be the end cell
-            ratios.append(1.0 if good else np.inf)
-        else:
-            good = abs(g - length) <= tolerance * length
-            ratios.append(g / length)
+        good, ratio = _fits(e.shortest_path_length, planner.distance_at(nav, fields[end], sx, sz), tolerance)
         within += bool(good and ok)
-    return SceneCheck(scene_name, len(episodes), reachable, within, float(np.median(ratios)))
+        ratios.append(ratio)
+        ev = ctrl.step("GetShortestPath", objectType=e.object_type, position={"x": sx, "y": 0.0, "z": sz})
+        corners = ev.metadata["actionReturn"]["corners"] if ev.metadata["lastActionSuccess"] else None
+        length = planner.path_length([(c["x"], c["z"]) for c in corners]) if corners else np.inf
+        good, ratio = _fits(e.shortest_path_length, length, tolerance)
+        path_within += bool(good and ok)
+        path_ratios.append(ratio)
+    ctrl.stop()
+    return SceneCheck(scene_name, len(episodes), reachable, within, float(np.median(ratios)), path_within,
+                      float(np.median(path_ratios)))

@@ -27,13 +27,15 @@ PRIM_FIELDS = 11
 
 @dataclass(frozen=True)
 class SceneObject:
-    """One object instance: AI2-THOR style id and type, centre position, primitive rows."""
+    """One object instance: AI2-THOR style id and type, centre position, primitive rows, and where a
+    path to it ends (`approach`: floor points (x, z); empty: the reachable points nearest it)."""
 
     object_id: str
     object_type: str
     position: tuple[float, float, float]
     parts: np.ndarray  # (k, PRIM_FIELDS) float64
     blocks_movement: bool = False
+    approach: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass
