@@ -15,7 +15,7 @@ $(VENV)/.installed: pyproject.toml | $(PY)
 	touch $@
 
 $(VENV)/.installed-dev: pyproject.toml | $(PY)
-	$(PY) -m pip install --quiet -e '.[dev,allenact]'
+	$(PY) -m pip install --quiet -e '.[dev,allenact,ray]'
 	$(PY) -m pip install --quiet --no-deps allenact==0.5.4 allenact-plugins==0.5.4
 	touch $(VENV)/.installed $@
 

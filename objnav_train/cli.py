@@ -27,6 +27,8 @@ FLAGS = [
     Flag("--reward", ("env.reward.scheme",), "reward scheme, with the study's coefficients"),
     Flag("--steps", ("steps",), "environment steps in all"),
     Flag("--workers", ("workers",)),
+    Flag("--backend", ("backend",), "local, or ray: env workers as actors across a Ray cluster"),
+    Flag("--ray-address", ("ray_address",), "the Ray cluster to join (default: start Ray on this machine)"),
     Flag("--rollout", ("rollout",), "steps per worker per update"),
     Flag("--record", ("record",), "record every rollout step to this recording directory"),
     Flag("--out", ("out",), "run directory"),

@@ -12,6 +12,7 @@ from typing import ClassVar
 from objnav_data.env import EnvConfig
 from objnav_data.env.config import SPLITS
 from objnav_data.env.vector import MODES as VECTOR_MODES
+from objnav_data.ray_cluster import BACKENDS
 from objnav_data.typed_config import check, from_dict, load_yaml, save_yaml, to_dict
 
 from .models import ModelConfig, model_config
@@ -52,6 +53,8 @@ class TrainConfig:
     workers: int = 32  # environments (the study: 32)
     rollout: int = 32  # steps per environment per update (the study: 256)
     vector: str = "in_process"  # in_process: all envs in the learner's process | processes: one each
+    backend: str = "local"  # local (this machine) | ray (env workers as actors across a Ray cluster)
+    ray_address: str = ""  # the Ray cluster to join (`ray start --head` prints it); empty: start one here
     seed: int = 0
     threads: int = 2  # torch threads in the learner (the env workers idle while it learns)
     checkpoint_every: int = 10  # updates
@@ -74,6 +77,9 @@ class TrainConfig:
         check(1 <= self.workers <= 1024, "workers", f"must be from 1 to 1024, got {self.workers!r}")
         check(self.rollout >= 1, "rollout", f"must be at least 1, got {self.rollout!r}")
         check(self.vector in VECTOR_MODES, "vector", f"must be one of {', '.join(VECTOR_MODES)}, got {self.vector!r}")
+        check(self.backend in BACKENDS, "backend", f"must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        check(self.backend == "local" or self.source == "live", "backend",
+              "ray runs env workers: it is for --source live (replay reads recordings on the learner)")
         check(0 <= self.seed < 2**31, "seed", f"must be from 0 to 2**31 - 1, got {self.seed!r}")
         check(1 <= self.threads <= 256, "threads", f"must be from 1 to 256, got {self.threads!r}")
         check(self.checkpoint_every >= 1, "checkpoint_every", f"must be at least 1, got {self.checkpoint_every!r}")

@@ -6,12 +6,15 @@ writes every step with the policy's outputs."""
 
 from __future__ import annotations
 
+import copy
 import time
 
 import gymnasium as gym
 import numpy as np
 import torch
 from torch.distributions import Categorical
+
+from objnav_data.errors import ObjnavError
 
 
 from .batch import Batch
@@ -21,14 +24,19 @@ from .training_recorder import TrainingRecorder
 from .vector_info import env_info
 
 
+MAX_RECOLLECTS = 20  # attempts at one rollout on a vector env that loses workers
+
+
 def obs_to_torch(obs: dict) -> dict:
     return {k: torch.as_tensor(np.asarray(v)) for k, v in obs.items()}
 
 
 class LiveSampler:
     def __init__(self, envs: gym.vector.VectorEnv, agent: ObjectNavAgent, rollout: int, seq_len: int,
-                 intrinsic: IntrinsicRewards | None = None, recorder: TrainingRecorder | None = None) -> None:
+                 intrinsic: IntrinsicRewards | None = None, recorder: TrainingRecorder | None = None,
+                 log=None) -> None:
         self.envs, self.agent, self.intrinsic, self.recorder = envs, agent, intrinsic, recorder
+        self.log = log or (lambda line: None)
         n = envs.num_envs
         self.T, self.N = rollout, n
         self.seq_len = seq_len if 0 < seq_len < rollout else rollout  # 0 or longer: whole rollouts
@@ -48,6 +56,7 @@ class LiveSampler:
 
     def start(self, seeds: list[int], record: bool = False) -> None:
         """Reset every env (fresh run): the first observations, every column at an episode start."""
+        self.seeds = seeds
         obs, infos = self.envs.reset(seed=seeds)
         self.next_obs = obs_to_torch(obs)
         self.next_start = torch.ones(self.N)
@@ -61,13 +70,41 @@ class LiveSampler:
                 "env_states": list(self.envs.get_attr("state"))}
 
     def load_state_dict(self, state: dict, seeds: list[int]) -> None:
+        self.seeds = seeds
         self.envs.reset(seed=seeds)
         self.envs.set_attr("state", state["env_states"])
         self.next_obs, self.next_start, self.hidden = state["next_obs"], state["next_start"], state["hidden"]
 
     # ----- one rollout -----
     def collect(self) -> tuple[Batch, list[dict]]:
-        """T steps of every env under the current policy; (the batch, infos of finished episodes)."""
+        """T steps of every env under the current policy; (the batch, infos of finished episodes).
+        On a vector env that can lose workers (Ray), a rollout cut by a lost worker is collected
+        again from where it started: the envs' states, the sampling generator and the intrinsic
+        reward's statistics are put back first, so the run goes on as if nothing had happened."""
+        if not getattr(self.envs, "recoverable", False):
+            return self._collect()
+        from objnav_data.env.ray_vector import EnvWorkersLost
+
+        saved = (copy.deepcopy(self.state_dict()), torch.get_rng_state(),  # next_obs may alias the env buffer
+                 copy.deepcopy(self.intrinsic.state_dict()) if self.intrinsic is not None else None)
+        for attempt in range(1, MAX_RECOLLECTS + 1):
+            try:
+                if attempt > 1:  # back to where the rollout started (replacements may be lost too)
+                    state, rng, intrinsic = saved
+                    self.load_state_dict(copy.deepcopy(state), self.seeds)
+                    torch.set_rng_state(rng)
+                    if intrinsic is not None:
+                        self.intrinsic.load_state_dict(copy.deepcopy(intrinsic))
+                return self._collect()
+            except EnvWorkersLost as exc:
+                if self.recorder is not None:  # its files hold the cut rollout's steps already
+                    raise ObjnavError(f"{exc} while recording the rollouts: the run stops here; "
+                                      "continue it with --resume (from its last checkpoint)") from None
+                self.log(f"{exc}: collecting this rollout again from its start")
+        raise ObjnavError(f"env workers lost {MAX_RECOLLECTS} times in one rollout: the cluster cannot keep "
+                          "them; the run stops here (continue it with --resume)")
+
+    def _collect(self) -> tuple[Batch, list[dict]]:
         agent, T, N = self.agent, self.T, self.N
         finished: list[dict] = []
         next_obs, next_start, hidden = self.next_obs, self.next_start, self.hidden

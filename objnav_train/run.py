@@ -7,6 +7,7 @@ killed after a checkpoint and resumed ends with the same parameters bit for bit 
 
 from __future__ import annotations
 
+import collections
 import time
 from pathlib import Path
 
@@ -113,9 +114,18 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         recorder = None
         if cfg.record and not resume:
             recorder = TrainingRecorder(cfg.record, {"train_config": to_dict(cfg)})
-        sampler = LiveSampler(make_vector_env(cfg.env, cfg.workers, cfg.vector), agent, cfg.rollout, cfg.ppo.seq_len, intrinsic,
-                              recorder)
+        if cfg.backend == "ray":
+            from objnav_data.env.ray_vector import RayVectorEnv
+
+            envs = RayVectorEnv(cfg.env, cfg.workers, cfg.ray_address, log)
+        else:
+            envs = make_vector_env(cfg.env, cfg.workers, cfg.vector)
+        sampler = LiveSampler(envs, agent, cfg.rollout, cfg.ppo.seq_len, intrinsic, recorder, log)
         seeds = [cfg.seed + k for k in range(cfg.workers)]
+        if cfg.backend == "ray":
+            placed = collections.Counter(sampler.envs.node_ids())
+            log(f"ray: {cfg.workers} env workers on {len(placed)} node(s): "
+                + ", ".join(f"{n} on {node[:12]}" for node, n in placed.items()))
         try:
             if resume:
                 sampler.load_state_dict(restore(), seeds)

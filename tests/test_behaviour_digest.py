@@ -11,7 +11,10 @@ on learnt weights (the live run's recording, the four runs) were written anew. T
 compatibility work (issue 17) clamps LookUp/LookDown at the camera's limits and succeeds, as AI2-THOR
 does, where the embedded controller used to fail: the random and the live recordings were written
 anew, and a step-by-step comparison with the old code showed only `last_action_success` of those
-clamped looks changed (2 steps of 32 in the random recording); the weights' digests stayed. The first wave's
+clamped looks changed (2 steps of 32 in the random recording); the weights' digests stayed. The Ray
+backend (issue 19) seeds a recording's policy per episode (from the seed and the episode's number, so
+any worker on any machine re-runs an episode identically), where one generator ran across a worker's
+episodes: the random recording was written anew; the expert's, deterministic, stayed. The first wave's
 agent and env processes are pinned below, so the CPU defaults can move without touching this.
 """
 

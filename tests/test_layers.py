@@ -8,7 +8,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("objnav_data", "objnav_train", "viewers")
 # a module may import from its own layer and the ones before it
-LAYERS = ["objnav_data.errors", "objnav_data.output_paths", "objnav_data.typed_config", "objnav_data.dataset", "objnav_data.sim",
+LAYERS = ["objnav_data.errors", "objnav_data.output_paths", "objnav_data.typed_config", "objnav_data.ray_cluster",
+          "objnav_data.dataset", "objnav_data.sim",
           "objnav_data.env", "objnav_data.recording", "objnav_data.cli", "objnav_train", "viewers"]
 
 

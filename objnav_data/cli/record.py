@@ -22,6 +22,8 @@ FLAGS = [
     Flag("--policy", ("policy",), "expert or random"),
     Flag("--reward", ("env.reward.scheme",), "reward scheme, with the study's coefficients"),
     Flag("--workers", ("workers",)),
+    Flag("--backend", ("backend",), "local (processes here) or ray (actors across a Ray cluster)"),
+    Flag("--ray-address", ("ray_address",), "the Ray cluster to join (default: start Ray on this machine)"),
     Flag("--size", ("env.width", "env.height"), "frame width and height"),
     Flag("--image-codec", ("image_codec",), "raw, png or jpeg"),
     Flag("--compression", ("compression",), "MCAP chunk compression: none, zstd or lz4"),
@@ -79,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"recorded {s['episodes']} episodes, {s['steps']} steps in {s['seconds']:.1f} s "
           f"({s['steps_per_second']:,.0f} steps/s): success {s['success']:.3f}, SPL {s['spl']:.3f}, "
           f"{s['bytes'] / 1e6:.1f} MB ({s['bytes'] / max(s['steps'], 1) / 1e3:.1f} kB/step) -> {config.out}")
+    for node, n in s.get("nodes", {}).items():
+        print(f"  node {node[:12]}: {n['episodes']} episodes, {n['steps']} steps, "
+              f"{n['steps_per_second']:,.0f} steps/s per worker-second")
     return 0
 
 

@@ -6,6 +6,8 @@
   preallocated (N, H, W, 3) array, reused by the next step (copy what you keep).
 - `processes`: gymnasium's `AsyncVectorEnv`, one process per env, each with its own episode set
   (seeded per worker) and scenes: for AI2-THOR, whose Unity process per env needs it.
+- on the Ray backend, `ray_vector.RayVectorEnv`: one Ray actor per env across a cluster's nodes,
+  each env made as `in_process` makes it (same seeds and episode set: the same steps).
 
 Both use autoreset mode SAME_STEP: an env that ends is reset within the same `step`, the new
 episode's first observation is returned, the ending one's is in `infos["final_obs"]` and its
@@ -65,9 +67,13 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
 
     def __init__(self, envs: list[ObjectNavEnv]) -> None:
         self.envs = envs
-        self.num_envs = len(envs)
-        self.single_observation_space = envs[0].observation_space
-        self.single_action_space = envs[0].action_space
+        self._allocate(len(envs), envs[0].observation_space, envs[0].action_space)
+
+    def _allocate(self, n: int, observation_space, action_space) -> None:
+        """Spaces and the batch buffers (observations reused step to step)."""
+        self.num_envs = n
+        self.single_observation_space = observation_space
+        self.single_action_space = action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._obs = {k: np.zeros((self.num_envs,) + s.shape, s.dtype)
@@ -84,26 +90,27 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         seeds = seed if isinstance(seed, (list, tuple)) else [None if seed is None else seed + i
                                                               for i in range(self.num_envs)]
         infos = []
-        for i, env in enumerate(self.envs):
-            obs, info = env.reset(seed=seeds[i], options=options)
+        for i, (obs, info) in enumerate(self._reset_all(seeds, options)):
             self._put(i, obs)
             infos.append(info)
         return self._obs, batch_infos(infos)
 
+    def _reset_all(self, seeds: list, options: dict | None) -> list[tuple[dict, dict]]:
+        return [env.reset(seed=s, options=options) for env, s in zip(self.envs, seeds)]
+
+    def _step_all(self, actions) -> list[tuple]:
+        return [autoreset_step(env, actions[i]) for i, env in enumerate(self.envs)]
+
     def step(self, actions):
         infos, finals = [], []
         final_obs = None
-        for i, env in enumerate(self.envs):
-            obs, r, term, trunc, info = env.step(actions[i])
+        for i, (obs, r, term, trunc, info, final) in enumerate(self._step_all(actions)):
             self._rewards[i], self._terminated[i], self._truncated[i] = r, term, trunc
-            if term or trunc:
+            if final is not None:
                 if final_obs is None:
                     final_obs = np.empty(self.num_envs, dtype=object)
-                final_obs[i] = {k: np.array(v) for k, v in obs.items()}
-                finals.append(info)
-                obs, info = env.reset()
-            else:
-                finals.append(None)
+                final_obs[i] = final[0]
+            finals.append(None if final is None else final[1])
             self._put(i, obs)
             infos.append(info)
         out = batch_infos(infos)
@@ -125,8 +132,26 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
             env.close()
 
 
+def autoreset_step(env: ObjectNavEnv, action) -> tuple:
+    """(obs, reward, terminated, truncated, info, final): one step, and where the episode ended,
+    the next one's reset (obs and info are then its) with `final` = (the last obs, copied, its info)."""
+    obs, r, term, trunc, info = env.step(action)
+    if not (term or trunc):
+        return obs, r, term, trunc, info, None
+    final = ({k: np.array(v) for k, v in obs.items()}, info)
+    obs, info = env.reset()
+    return obs, r, term, trunc, info, final
+
+
+def worker_env(config: EnvConfig, k: int, episodes=None, scene_cache: dict | None = None) -> ObjectNavEnv:
+    """Env k of a vector env: seeded `config.seed + 1000 k`, on the shared episode set."""
+    return make_env(replace(config, seed=config.seed + 1000 * k), episodes=episodes if episodes is not None else episode_set_for(config),
+                    scene_cache=scene_cache)
+
+
 def make_vector_env(config: EnvConfig, n: int, mode: str = "in_process") -> gym.vector.VectorEnv:
-    """`n` envs of `config` as one vector env, in this process or one process each."""
+    """`n` envs of `config` as one vector env, in this process or one process each (Ray actors:
+    `ray_vector.RayVectorEnv`)."""
     if mode == "processes":
         return gym.vector.AsyncVectorEnv([EnvFactory(config, worker=k) for k in range(n)],
                                          autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
@@ -134,5 +159,4 @@ def make_vector_env(config: EnvConfig, n: int, mode: str = "in_process") -> gym.
         raise ValueError(f"vector mode must be one of {MODES}, got {mode!r}")
     episodes = episode_set_for(config)
     scenes: dict = {}
-    return BatchedVectorEnv([make_env(replace(config, seed=config.seed + 1000 * k), episodes=episodes,
-                                      scene_cache=scenes) for k in range(n)])
+    return BatchedVectorEnv([worker_env(config, k, episodes, scenes) for k in range(n)])

@@ -20,8 +20,10 @@ import numpy as np
 
 from objnav_data.dataset.episodes import default_dataset_dir
 from objnav_data.env import EnvConfig, config_dict, env_config, episode_set_for, make_env
-from objnav_data.env.policies import POLICIES, make_policy
+from objnav_data.env.policies import POLICIES
 from objnav_data.errors import ObjnavError
+from objnav_data.ray_cluster import BACKENDS
+from objnav_data.recording.episode_job import record_episode
 from objnav_data.recording.schema import write_index
 from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, WRITERS, RecorderOptions, RecordingWriter
 from objnav_data.typed_config import check, to_dict
@@ -38,7 +40,9 @@ class RecordConfig:
     out: str = ""  # recording directory (created)
     episodes: int = 20
     policy: str = "expert"  # expert | random
-    workers: int = 1  # processes, each writing its own episode files
+    workers: int = 1  # processes (or Ray actors), each writing its own episode files
+    backend: str = "local"  # local (processes on this machine) | ray (actors across a Ray cluster)
+    ray_address: str = ""  # the Ray cluster to join (`ray start --head` prints it); empty: start one here
     seed: int = 0
     scenes: str = "procedural"  # procedural (generated on the fly, or env.dataset_dir) | robothor-2021
     image_codec: str = "raw"  # raw | png | jpeg
@@ -61,6 +65,7 @@ class RecordConfig:
               f"must be one of {', '.join(COMPRESSIONS)}, got {self.compression!r}")
         check(self.flush_every >= 1, "flush_every", f"must be at least 1, got {self.flush_every!r}")
         check(self.writer in WRITERS, "writer", f"must be one of {', '.join(WRITERS)}, got {self.writer!r}")
+        check(self.backend in BACKENDS, "backend", f"must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         check(self.env.seed in (0, self.seed), "env.seed", f"is the recording's seed ({self.seed}); set seed instead")
         object.__setattr__(self, "env", replace(self.env, seed=self.seed, order="sequential"))
 
@@ -87,29 +92,15 @@ def _plan(n_available: int, n: int, seed: int) -> list[int]:
     return [k % n_available for k in range(n)]
 
 
-def _noise_seed(seed: int, k: int) -> int:
-    return int(np.random.default_rng([seed, k]).integers(2**31 - 1))
-
-
 def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]], queue) -> list[dict]:
     env = make_env(env_cfg)
     if queue is not None:
         queue.put(None)  # ready: progress rates count from here, not from scene generation
-    policy = make_policy(config.policy, seed=config.seed)
     writer = RecordingWriter(config.out, config.recorder_options(), index_every=0)
     rows = []
     try:
         for seq, k in jobs:
-            obs, info = env.reset(options={"episode_index": k, "noise_seed": _noise_seed(config.seed, seq)})
-            policy.reset()
-            episode = writer.begin(info["episode_start"], obs, info["record"], policy=config.policy, seq=seq,
-                                   seed=config.seed)
-            done = False
-            while not done:
-                action = policy(env)
-                obs, reward, terminated, truncated, info = env.step(action)
-                done = episode.step(action, obs, info["record"], info.get("episode_end"))
-            row = writer.finished(episode)
+            row = record_episode(config, env, writer, seq, k)
             rows.append(row)
             if queue is not None:
                 queue.put((row["steps"], row["success"], row["spl"]))
@@ -177,7 +168,15 @@ def _record(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress) -> d
 
 def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress) -> dict:
     t0 = time.perf_counter()
-    if config.workers == 1:
+    nodes = None
+    if config.backend == "ray":
+        from objnav_data.recording.ray_record import record_on_ray
+
+        def log(line: str) -> None:
+            getattr(progress, "end_line", lambda: None)()
+            print(f"objnav-record: {line}", file=sys.stderr, flush=True)
+        rows, nodes = record_on_ray(config, env_cfg, plan, progress, log)
+    elif config.workers == 1:
         queue = _Callback(progress)
         rows = _worker(config, env_cfg, plan, queue)
     else:
@@ -202,12 +201,17 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress)
                 done += 1
                 progress(*item)
             rows = [r for part in result.get() for r in part]
+    rows.sort(key=lambda r: r["record_id"])  # in plan order, whichever worker recorded what
     write_index(Path(config.out), rows)
     seconds = time.perf_counter() - t0
     steps = sum(r["steps"] for r in rows)
-    return {"episodes": len(rows), "steps": steps, "success": float(np.mean([r["success"] for r in rows])),
-            "spl": float(np.mean([r["spl"] for r in rows])), "bytes": sum(r["bytes"] for r in rows),
-            "seconds": seconds, "steps_per_second": steps / max(seconds, 1e-9)}
+    summary = {"episodes": len(rows), "steps": steps, "success": float(np.mean([r["success"] for r in rows])),
+               "spl": float(np.mean([r["spl"] for r in rows])), "bytes": sum(r["bytes"] for r in rows),
+               "seconds": seconds, "steps_per_second": steps / max(seconds, 1e-9)}
+    if nodes is not None:  # per node: steps per second of its workers' episode time
+        summary["nodes"] = {node: {**n, "steps_per_second": n["steps"] / max(n["seconds"], 1e-9)}
+                            for node, n in nodes.items()}
+    return summary
 
 
 class _Callback:

@@ -1,0 +1,144 @@
+"""`objnav-record --backend ray`: record workers as Ray actors spread over a cluster's nodes.
+
+Each actor holds an env and writes its episode files itself into the recording directory (a path
+every node sees); the driver hands out one episode at a time, collects the index rows and owns
+the index. An episode is a pure function of (seed, seq, k) (`episode_job.record_episode`), so when an
+actor or its node dies the episodes it had in flight are given to another actor and re-run from
+their seeds, its half-written `.part` overwritten; an episode whose file was already finished is
+read back, not written again. A lost actor is replaced.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from pathlib import Path
+
+from objnav_data.env import EnvConfig, make_env
+from objnav_data.ray_cluster import connect, cpus_per_worker, lost_worker_errors, node_of_current_worker
+from objnav_data.recording.episode_job import record_episode
+from objnav_data.recording.writer import RecordingWriter
+
+IN_FLIGHT = 2  # episodes queued per actor: the next one starts while the driver takes in the last
+
+
+class RecordWorker:
+    """One env and its episode writer, on whichever node Ray places it."""
+
+    def __init__(self, config, env_cfg: EnvConfig) -> None:
+        self.config = config
+        self.env = make_env(env_cfg)
+        self.writer = RecordingWriter(config.out, config.recorder_options(), index_every=0)
+        self.node = node_of_current_worker()
+
+    def node_id(self) -> str:
+        return self.node
+
+    def episode(self, seq: int, k: int) -> tuple[dict, str, float]:
+        """(index row, node id, seconds) of one episode, its file complete on return."""
+        t0 = time.perf_counter()
+        row = record_episode(self.config, self.env, self.writer, seq, k)
+        self.writer.drain()
+        return row, self.node, time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.writer.shutdown()
+        self.env.close()
+
+
+def _finished_row(out: Path, seq: int) -> dict | None:
+    """The index row of an episode whose file a lost actor had finished (renamed from .part)."""
+    from objnav_data.recording.reader import index_row
+
+    for path in sorted((out / "episodes").glob(f"{seq:06d}_*.mcap")):
+        try:
+            row = index_row(path, out)
+        except Exception:  # damaged: re-record it
+            return None
+        return row if row["status"] == "complete" else None
+    return None
+
+
+def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progress, log) -> tuple[list[dict], dict]:
+    """The index rows of every planned episode, recorded by `config.workers` actors; and per node
+    (episodes, steps, seconds spent in episodes)."""
+    ray = connect(config.ray_address)
+    lost = lost_worker_errors()
+    actor_class = ray.remote(num_cpus=cpus_per_worker(config.workers), max_restarts=0)(RecordWorker)
+
+    def new_actor():
+        return actor_class.options(scheduling_strategy="SPREAD").remote(config, env_cfg)
+
+    actors = [new_actor() for _ in range(config.workers)]
+    todo = deque(plan)
+    inflight: dict = {}  # ref -> (actor, job)
+    load = {a: 0 for a in actors}
+    rows: dict[int, dict] = {}
+    nodes: dict[str, dict] = {}
+
+    def feed(actor) -> None:
+        while todo and load[actor] < IN_FLIGHT:
+            job = todo.popleft()
+            inflight[actor.episode.remote(*job)] = (actor, job)
+            load[actor] += 1
+
+    try:
+        ray.get([a.node_id.remote() for a in actors])  # every env built: rates count from here
+        progress(None)
+    except lost:
+        pass  # a worker lost while starting: the loop below replaces it
+    for a in actors:
+        feed(a)
+    try:
+        while inflight:
+            done, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
+            for ref in done:
+                actor, job = inflight.pop(ref)
+                load[actor] -= 1
+                try:
+                    row, node, seconds = ray.get(ref)
+                except lost as exc:
+                    if actor in load:
+                        # the actor (or its node) is gone: its jobs go back, a new actor takes its place
+                        back = [j for r, (a, j) in list(inflight.items()) if a is actor]
+                        for r in [r for r, (a, _) in inflight.items() if a is actor]:
+                            inflight.pop(r)
+                        del load[actor]
+                        replacement = new_actor()
+                        load[replacement] = 0
+                        for j in [job, *back]:
+                            todo.appendleft(j)
+                        log(f"a record worker was lost ({type(exc).__name__}); {1 + len(back)} episode(s) in "
+                            "flight re-run from their seeds on a new worker")
+                        for j in list(todo)[:1 + len(back)]:
+                            found = _finished_row(Path(config.out), j[0])
+                            if found is not None:  # finished before the loss: kept, not written again
+                                todo.remove(j)
+                                rows[j[0]] = found
+                                progress(found["steps"], found["success"], found["spl"])
+                        feed(replacement)
+                    else:
+                        todo.appendleft(job)
+                    for a in list(load):
+                        feed(a)
+                    continue
+                if job[0] not in rows:  # never counted twice
+                    rows[job[0]] = row
+                    progress(row["steps"], row["success"], row["spl"])
+                    n = nodes.setdefault(node, {"episodes": 0, "steps": 0, "seconds": 0.0})
+                    n["episodes"] += 1
+                    n["steps"] += row["steps"]
+                    n["seconds"] += seconds
+                feed(actor)
+            if not inflight and todo:  # every actor lost at once: start over with new ones
+                for _ in range(config.workers):
+                    a = new_actor()
+                    load[a] = 0
+                    feed(a)
+    finally:
+        for a in list(load):
+            try:
+                ray.kill(a, no_restart=True)
+            except Exception:  # already gone with its node
+                pass
+    return [rows[seq] for seq, _ in plan], nodes
