@@ -29,6 +29,9 @@ def _thor_reason():
 
 
 BACKENDS = [pytest.param("embedded", id="embedded"),
+            # the env's AI2-THOR backend code (ai2thor's Controller and its metrics helpers) on the
+            # embedded controller through the offline run mode: the same path as real AI2-THOR
+            pytest.param("thor-offline", id="thor-offline"),
             pytest.param("thor", id="thor", marks=pytest.mark.skipif(_thor_reason() is not None,
                                                                         reason=_thor_reason() or ""))]
 
@@ -38,6 +41,12 @@ def env(request, robothor_dir):
     if request.param == "embedded":
         e = make_env(split="val", procedural_scenes=2, episodes_per_scene=12, width=64, height=48, max_steps=30,
                      reward="explore-till-seen-count", seed=5)
+    elif request.param == "thor-offline":
+        from objnav_data.sim.offline_thor import offline_ai2thor
+
+        with offline_ai2thor(robothor_dir):
+            e = make_env(sim="thor", dataset_dir=str(robothor_dir), split="val", scenes=("FloorPlan_Val1_1",),
+                         width=64, height=48, max_steps=30, reward="explore-till-seen-count")
     else:
         e = make_env(sim="thor", dataset_dir=str(robothor_dir), split="val", scenes=("FloorPlan_Val1_1",),
                      width=64, height=48, max_steps=30, reward="explore-till-seen-count")
