@@ -224,3 +224,16 @@ def test_allenact_objectnav_tasks_and_expert_run(robothor_dir, subset, tmp_path)
                 assert r["success"] == ours[r["id"]]["success"], r["id"]
                 if r["dataset_length"] > 0:
                     assert abs(r["optimal_distance"] - r["dataset_length"]) <= 0.15 * r["dataset_length"] + 0.05, r
+
+
+def test_run_mode_module_form_and_exit_status(robothor_dir, tmp_path):
+    """`objnav-thor run -m MODULE ARGS`: the module sees the embedded Controller; its exit status is returned."""
+    (tmp_path / "probe_thor.py").write_text(
+        "import sys, ai2thor.controller\n"
+        "c = ai2thor.controller.Controller(scene=sys.argv[1], width=32, height=24, quality='Very Low')\n"
+        "print(type(c).__mro__[1].__name__, c.last_event.metadata['sceneName'])\n"
+        "sys.exit(int(sys.argv[2]))\n")
+    done = subprocess.run([sys.executable, "-m", "objnav_data.cli.thor", "run", "--dataset-dir", str(robothor_dir),
+                           "-m", "probe_thor", "FloorPlan_Val3_2", "3"], capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(tmp_path)}, timeout=120)
+    assert done.returncode == 3 and done.stdout.split() == ["EmbeddedController", "FloorPlan_Val3_2"], done.stderr
