@@ -82,6 +82,33 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
             inflight[actor.episode.remote(*job)] = (actor, job)
             load[actor] += 1
 
+    def take(seq: int, row: dict, node: str, seconds: float) -> None:
+        if seq in rows:  # never counted twice
+            return
+        rows[seq] = row
+        progress(row["steps"], row["success"], row["spl"])
+        n = nodes.setdefault(node, {"episodes": 0, "steps": 0, "seconds": 0.0})
+        n["episodes"] += 1
+        n["steps"] += row["steps"]
+        n["seconds"] += seconds
+
+    def replace_lost(actor, job, exc) -> None:
+        """The actor (or its node) is gone: its episodes go back in front, a new actor takes its place;
+        an episode whose file it had finished is kept as it is."""
+        jobs = [job] + [j for a, j in inflight.values() if a is actor]
+        for ref in [r for r, (a, _) in inflight.items() if a is actor]:
+            del inflight[ref]
+        del load[actor]
+        log(f"a record worker was lost ({type(exc).__name__}); {len(jobs)} episode(s) in flight re-run from "
+            "their seeds on a new worker")
+        for j in reversed(jobs):
+            found = _finished_row(Path(config.out), j[0])
+            if found is not None:
+                take(j[0], found, "(lost worker)", 0.0)
+            else:
+                todo.appendleft(j)
+        load[new_actor()] = 0
+
     try:
         ray.get([a.node_id.remote() for a in actors])  # every env built: rates count from here
         progress(None)
@@ -90,51 +117,21 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
     for a in actors:
         feed(a)
     try:
-        while inflight:
-            done, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
+        while inflight or todo:
+            done, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0) if inflight else ([], [])
             for ref in done:
+                if ref not in inflight:  # dropped with its lost actor
+                    continue
                 actor, job = inflight.pop(ref)
                 load[actor] -= 1
                 try:
                     row, node, seconds = ray.get(ref)
                 except lost as exc:
-                    if actor in load:
-                        # the actor (or its node) is gone: its jobs go back, a new actor takes its place
-                        back = [j for r, (a, j) in list(inflight.items()) if a is actor]
-                        for r in [r for r, (a, _) in inflight.items() if a is actor]:
-                            inflight.pop(r)
-                        del load[actor]
-                        replacement = new_actor()
-                        load[replacement] = 0
-                        for j in [job, *back]:
-                            todo.appendleft(j)
-                        log(f"a record worker was lost ({type(exc).__name__}); {1 + len(back)} episode(s) in "
-                            "flight re-run from their seeds on a new worker")
-                        for j in list(todo)[:1 + len(back)]:
-                            found = _finished_row(Path(config.out), j[0])
-                            if found is not None:  # finished before the loss: kept, not written again
-                                todo.remove(j)
-                                rows[j[0]] = found
-                                progress(found["steps"], found["success"], found["spl"])
-                        feed(replacement)
-                    else:
-                        todo.appendleft(job)
-                    for a in list(load):
-                        feed(a)
+                    replace_lost(actor, job, exc)
                     continue
-                if job[0] not in rows:  # never counted twice
-                    rows[job[0]] = row
-                    progress(row["steps"], row["success"], row["spl"])
-                    n = nodes.setdefault(node, {"episodes": 0, "steps": 0, "seconds": 0.0})
-                    n["episodes"] += 1
-                    n["steps"] += row["steps"]
-                    n["seconds"] += seconds
-                feed(actor)
-            if not inflight and todo:  # every actor lost at once: start over with new ones
-                for _ in range(config.workers):
-                    a = new_actor()
-                    load[a] = 0
-                    feed(a)
+                take(job[0], row, node, seconds)
+            for a in list(load):
+                feed(a)
     finally:
         for a in list(load):
             try:
