@@ -134,6 +134,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         except BaseException:
             sampler.close()
             raise
+    collect_s = collect_steps = 0.0
     try:
         runlog.start(counters["env_steps"])
         while counters["update"] < min(cfg.n_updates, until_update or cfg.n_updates):
@@ -157,6 +158,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
                            replay_samples_per_s=batch.n_steps / total_s,
                            replay_wait_fraction=waited / total_s)
             else:
+                collect_s, collect_steps = collect_s + t1 - t0, collect_steps + batch.n_steps
                 runlog.episodes += collected
                 row.update(episode_means(collected), env_steps_per_s=batch.n_steps / (t1 - t0),
                            learner_samples_per_s=batch.n_steps * passes / learn_s,
@@ -173,6 +175,11 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
             if counters["update"] % cfg.checkpoint_every == 0 or last or counters["update"] == until_update:
                 runlog.flush()
                 checkpoint.save(run / "checkpoints" / "latest.pt", state(sampler.state_dict()))
+        if cfg.backend == "ray" and collect_s > 0:  # per node: its envs' share of the collected steps
+            placed = collections.Counter(sampler.envs.node_ids())
+            log("ray: env steps/s per node while collecting: " + ", ".join(
+                f"{node[:12]} {collect_steps * n / cfg.workers / collect_s:,.0f} ({n} worker(s))"
+                for node, n in placed.items()))
     finally:
         sampler.close()
         if runlog.rows:

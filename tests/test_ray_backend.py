@@ -129,6 +129,7 @@ def test_training_on_both_nodes_gives_the_local_weights(cluster, tmp_path):
                  "--ray-address", cluster])
     assert done.returncode == 0, done.stderr[-2000:]
     assert re.search(r"2 env workers on 2 node\(s\)", done.stdout + done.stderr)
+    assert len(re.findall(r"\w{12} [\d,]+ \(1 worker\(s\)\)", done.stdout + done.stderr)) == 2  # per-node throughput
     a = torch.load(tmp_path / "local" / "checkpoints" / "latest.pt", weights_only=False)["agent"]
     b = torch.load(tmp_path / "ray" / "checkpoints" / "latest.pt", weights_only=False)["agent"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
