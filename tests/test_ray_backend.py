@@ -177,8 +177,10 @@ def test_node_killed_mid_training_recollects_and_ends_with_the_local_weights(clu
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 300
     while time.time() < deadline and not (tmp_path / "ray" / "checkpoints" / "latest.pt").exists():
+        if proc.poll() is not None:
+            break
         time.sleep(0.02)
-    assert proc.poll() is None, "still training when the node is killed"
+    assert proc.poll() is None, "still training when the node is killed: " + proc.communicate()[0][-2000:]
     for pid in _node_processes(node):
         os.kill(pid, signal.SIGKILL)
     output, _ = proc.communicate(timeout=600)
@@ -210,3 +212,24 @@ def test_driver_killed_leaves_a_recording_repair_completes(cluster, tmp_path):
 
     index = pq.read_table(out / "index.parquet").to_pylist()
     assert 3 <= len(index) < 40 and len({r["record_id"] for r in index}) == len(index)
+
+
+def test_driver_killed_mid_training_resumes_to_the_local_weights(cluster, tmp_path):
+    """SIGKILL of a training driver on Ray, then `--resume` on Ray: the run ends bit for bit where an
+    uninterrupted local run does."""
+    args = [*TRAIN, "--steps", "640"]
+    run = tmp_path / "ray"
+    proc = subprocess.Popen([sys.executable, "-m", "objnav_train.cli", *args, "--out", str(run), "--backend", "ray",
+                             "--ray-address", cluster], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (run / "checkpoints" / "latest.pt").exists() and proc.poll() is None:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the driver ended before it could be killed"
+    proc.kill()
+    proc.wait(timeout=60)
+    done = _cli(["objnav_train.cli", "--resume", str(run), "--backend", "ray", "--ray-address", cluster])
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert train_main([*args, "--out", str(tmp_path / "local")]) == 0
+    a = torch.load(tmp_path / "local" / "checkpoints" / "latest.pt", weights_only=False)["agent"]
+    b = torch.load(run / "checkpoints" / "latest.pt", weights_only=False)["agent"]
+    assert all(torch.equal(a[k], b[k]) for k in a)

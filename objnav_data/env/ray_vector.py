@@ -15,6 +15,9 @@ from objnav_data.env.vector import BatchedVectorEnv, autoreset_step, worker_env
 from objnav_data.ray_cluster import connect, cpus_per_worker, lost_worker_errors, node_of_current_worker
 
 
+MAX_ATTEMPTS = 20  # tries at a start-up or reset while workers keep being lost
+
+
 class EnvWorkersLost(RuntimeError):
     """Env actors died mid-rollout (replaced already): restore the envs' states and collect again."""
 
@@ -56,7 +59,7 @@ class RayVectorEnv(BatchedVectorEnv):
         self._actor_class = self._ray.remote(num_cpus=cpus_per_worker(n), max_restarts=0)(EnvWorker)
         self.config, self.log = config, log or (lambda line: None)
         self.actors = [self._new_actor(k) for k in range(n)]
-        spaces = self._ray.get([a.spaces.remote() for a in self.actors])
+        spaces = self._retrying(lambda: self._gather([a.spaces.remote() for a in self.actors]))
         self.envs = []  # the envs live on the actors
         self._allocate(n, spaces[0][0], spaces[0][1])
 
@@ -79,8 +82,19 @@ class RayVectorEnv(BatchedVectorEnv):
             self.log(f"{len(dead)} env worker(s) lost ({type(exc).__name__}); replaced on the cluster")
             raise EnvWorkersLost(f"env workers {dead} lost") from None
 
+    def _retrying(self, call):
+        """`call()` again after lost workers were replaced (placement onto a node that is dying can
+        fail more than once); for calls that are whole again when repeated (start-up, reset)."""
+        for _ in range(MAX_ATTEMPTS - 1):
+            try:
+                return call()
+            except EnvWorkersLost:
+                continue
+        return call()
+
     def _reset_all(self, seeds: list, options: dict | None) -> list[tuple[dict, dict]]:
-        return self._gather([a.reset.remote(s, options) for a, s in zip(self.actors, seeds)])
+        # a reset of every env is whole again when repeated: retried here, not by the caller
+        return self._retrying(lambda: self._gather([a.reset.remote(s, options) for a, s in zip(self.actors, seeds)]))
 
     def _step_all(self, actions) -> list[tuple]:
         return self._gather([a.step.remote(int(x)) for a, x in zip(self.actors, actions)])
