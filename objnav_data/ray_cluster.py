@@ -41,6 +41,23 @@ def cpus_per_worker(workers: int) -> float:
     return min(1.0, total / max(workers, 1))
 
 
+def actor_maker(cls: type, workers: int):
+    """A function making `cls` actors spread over the nodes, each with its CPU share, never restarted
+    by Ray (the caller replaces a lost one and re-runs its work from seeds or a saved state)."""
+    remote = ray_module().remote(num_cpus=cpus_per_worker(workers), max_restarts=0)(cls)
+    return lambda *args: remote.options(scheduling_strategy="SPREAD").remote(*args)
+
+
+def kill_actors(actors) -> None:
+    """End every actor; those gone with their node already are skipped."""
+    ray = ray_module()
+    for a in actors:
+        try:
+            ray.kill(a, no_restart=True)
+        except Exception:  # gone with its node: nothing to end
+            pass
+
+
 def lost_worker_errors() -> tuple[type, ...]:
     """The exceptions a call raises when its actor or the actor's node died."""
     rex = ray_module().exceptions

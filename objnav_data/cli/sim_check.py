@@ -28,6 +28,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def _measure(rows: list, n: int, count: str, prefix: str) -> dict:
+    """One fit measure over a split: its share, and the worst scene with its share."""
+    share = [getattr(r, count) / r.episodes for r in rows]
+    worst = min(range(len(rows)), key=share.__getitem__) if rows else None
+    return {f"{prefix}fraction_within": sum(getattr(r, count) for r in rows) / max(n, 1),
+            f"{prefix}worst_scene": rows[worst].scene if rows else None,
+            f"{prefix}worst_scene_fraction": share[worst] if rows else 0.0}
+
+
 def run(args: argparse.Namespace) -> int:
     if not (0 < args.tolerance < 10):  # also refuses nan
         raise ObjnavError(f"--tolerance {args.tolerance}: must be a fraction above 0 (0.15 is 15%)")
@@ -54,16 +63,8 @@ def run(args: argparse.Namespace) -> int:
                       f"(median {r.median_ratio:.3f}), GetShortestPath {r.path_fraction_within:6.1%} "
                       f"(median {r.path_median_ratio:.3f})  ({time.perf_counter() - t0:.0f} s)")
         n = sum(r.episodes for r in rows)
-        results[split] = {
-            "scenes": len(rows), "episodes": n,
-            "starts_reachable": sum(r.starts_reachable for r in rows),
-            "fraction_within": sum(r.within for r in rows) / max(n, 1),
-            "worst_scene": min(rows, key=lambda r: r.fraction_within).scene if rows else None,
-            "worst_scene_fraction": min((r.fraction_within for r in rows), default=0.0),
-            "path_fraction_within": sum(r.path_within for r in rows) / max(n, 1),
-            "path_worst_scene": min(rows, key=lambda r: r.path_fraction_within).scene if rows else None,
-            "path_worst_scene_fraction": min((r.path_fraction_within for r in rows), default=0.0),
-        }
+        results[split] = {"scenes": len(rows), "episodes": n, "starts_reachable": sum(r.starts_reachable for r in rows),
+                          **_measure(rows, n, "within", ""), **_measure(rows, n, "path_within", "path_")}
     if args.json:
         print(json.dumps(results))
     else:

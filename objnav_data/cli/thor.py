@@ -42,16 +42,12 @@ def command_line(module: str | None, program: list[str]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from objnav_data.dataset.episodes import default_dataset_dir
-    from objnav_data.sim.offline_thor import ai2thor_controller_module, child_environment
+    from objnav_data.sim.offline_thor import ai2thor_controller_module, child_environment, dataset_root
 
     try:
         a = build_parser().parse_args(argv)
         cmd = command_line(a.module, a.program)
-        root = a.dataset_dir if a.dataset_dir is not None else default_dataset_dir()
-        if root is not None and not (root / "val" / "episodes").is_dir() and not any(root.glob("*/episodes")):
-            raise ObjnavError(f"--dataset-dir {root}: no SPLIT/episodes folders there; fetch the episodes with "
-                              "`objnav-data fetch robothor-2021 --dest DIR`")
+        root = dataset_root(a.dataset_dir)
         ai2thor_controller_module()  # the thor extra is there (the program imports the real package)
     except ObjnavError as exc:
         print(f"objnav-thor: error: {exc}", file=sys.stderr)
@@ -61,8 +57,6 @@ def main(argv: list[str] | None = None) -> int:
         return subprocess.call(cmd, env=env)
     except KeyboardInterrupt:
         return 130
-    finally:
-        sys.stdout.flush()
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from objnav_data.env.config import EnvConfig
 from objnav_data.env.vector import BatchedVectorEnv, autoreset_step, worker_env
-from objnav_data.ray_cluster import connect, cpus_per_worker, lost_worker_errors, node_of_current_worker
+from objnav_data.ray_cluster import actor_maker, connect, kill_actors, lost_worker_errors, node_of_current_worker
 
 
 MAX_ATTEMPTS = 20  # tries at a start-up or reset while workers keep being lost
@@ -56,7 +56,7 @@ class RayVectorEnv(BatchedVectorEnv):
     def __init__(self, config: EnvConfig, n: int, address: str = "", log=None) -> None:
         self._ray = connect(address)
         self._lost = lost_worker_errors()
-        self._actor_class = self._ray.remote(num_cpus=cpus_per_worker(n), max_restarts=0)(EnvWorker)
+        self._make = actor_maker(EnvWorker, n)
         self.config, self.log = config, log or (lambda line: None)
         self.actors = [self._new_actor(k) for k in range(n)]
         spaces = self._retrying(lambda: self._gather([a.spaces.remote() for a in self.actors]))
@@ -64,7 +64,7 @@ class RayVectorEnv(BatchedVectorEnv):
         self._allocate(n, spaces[0][0], spaces[0][1])
 
     def _new_actor(self, k: int):
-        return self._actor_class.options(scheduling_strategy="SPREAD").remote(self.config, k)
+        return self._make(self.config, k)
 
     def _gather(self, refs: list) -> list:
         try:
@@ -77,7 +77,7 @@ class RayVectorEnv(BatchedVectorEnv):
                 except self._lost:
                     dead.append(k)
             for k in dead:
-                self._ray.kill(self.actors[k], no_restart=True)
+                kill_actors([self.actors[k]])
                 self.actors[k] = self._new_actor(k)
             self.log(f"{len(dead)} env worker(s) lost ({type(exc).__name__}); replaced on the cluster")
             raise EnvWorkersLost(f"env workers {dead} lost") from None
@@ -110,8 +110,4 @@ class RayVectorEnv(BatchedVectorEnv):
         return [s[2] for s in self._gather([a.spaces.remote() for a in self.actors])]
 
     def close_extras(self, **kwargs) -> None:
-        for a in self.actors:
-            try:
-                self._ray.kill(a, no_restart=True)
-            except Exception:  # gone with its node
-                pass
+        kill_actors(self.actors)

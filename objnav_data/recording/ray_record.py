@@ -15,7 +15,7 @@ from collections import deque
 from pathlib import Path
 
 from objnav_data.env import EnvConfig, make_env
-from objnav_data.ray_cluster import connect, cpus_per_worker, lost_worker_errors, node_of_current_worker
+from objnav_data.ray_cluster import actor_maker, connect, kill_actors, lost_worker_errors, node_of_current_worker
 from objnav_data.recording.episode_job import record_episode
 from objnav_data.recording.writer import RecordingWriter
 
@@ -64,10 +64,10 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
     (episodes, steps, seconds spent in episodes)."""
     ray = connect(config.ray_address)
     lost = lost_worker_errors()
-    actor_class = ray.remote(num_cpus=cpus_per_worker(config.workers), max_restarts=0)(RecordWorker)
+    make = actor_maker(RecordWorker, config.workers)
 
     def new_actor():
-        return actor_class.options(scheduling_strategy="SPREAD").remote(config, env_cfg)
+        return make(config, env_cfg)
 
     actors = [new_actor() for _ in range(config.workers)]
     todo = deque(plan)
@@ -133,9 +133,5 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
             for a in list(load):
                 feed(a)
     finally:
-        for a in list(load):
-            try:
-                ray.kill(a, no_restart=True)
-            except Exception:  # already gone with its node
-                pass
+        kill_actors(list(load))
     return [rows[seq] for seq, _ in plan], nodes

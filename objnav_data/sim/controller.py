@@ -176,7 +176,7 @@ class EmbeddedController:
         self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
         self._visible = np.zeros(0, bool)
         self._object_filter: frozenset | None = None  # SetObjectFilter's ids: metadata lists only these
-        self._frame_key, self._frame = None, (None, None)  # the last rendered pose and its frames
+        self._frame_renderer, self._frame_key, self._frame = None, None, (None, None)  # the last rendered pose
         self.last_event: Event | None = None
         self.reset(scene or DEFAULT_SCENE)
 
@@ -390,9 +390,10 @@ class EmbeddedController:
         """AI2-THOR's ObjectNavExpertAction: the next action of a shortest path to a visible
         `objectType` (None once one is in view, or when the expert gives up looking)."""
         target = p["objectType"]
-        if not any(o.object_type == target for o in self.scene.objects):
+        targets = self._matching("type", target)
+        if not targets:
             return False, f"ObjectNavExpertAction: no object of type {target!r} in the scene", None
-        if any(v and o.object_type == target for v, o in zip(self._visible, self.scene.objects)):
+        if self._visible[targets].any():
             return True, "", None
         name = expert_action(self, target, self.last_event.metadata, self._cur.static_objects, self._expert,
                              can_look=True)
@@ -422,32 +423,23 @@ class EmbeddedController:
     def _act_path_to_object(self, action: str, p: dict) -> tuple[bool, str, object]:
         sx, sz = self._start_of(p)
         if "objectId" in p:
-            if p["objectId"] not in [o.object_id for o in self.scene.objects]:
-                return False, f"GetShortestPath: no object with objectId {p['objectId']!r}", None
-            kind, value = "id", p["objectId"]
+            kind, value, what = "id", p["objectId"], "with objectId"
         elif "objectType" in p:
-            if not any(o.object_type == p["objectType"] for o in self.scene.objects):
-                return False, f"GetShortestPath: no object of type {p['objectType']!r} in the scene", None
-            kind, value = "type", p["objectType"]
+            kind, value, what = "type", p["objectType"], "of type"
         else:
             raise KeyError("objectType or objectId")
-        key = ("approach", kind, value)
-        field, sources = self.distance_field(key)
-        corners = planner.path_corners(self._cur.nav, field, sources, sx, sz)
-        if corners is None:
-            return False, f"no path from ({sx:.2f}, {sz:.2f}) to the {value}", None
-        points = self._approach_points(kind, value)
-        if points:  # end on the approach point itself, as a NavMesh path ends on its target
-            end = min(points, key=lambda q: math.dist(q, corners[-1]))
-            if math.dist(end, corners[-1]) > 1e-6:
-                corners.append(end)
-        return True, "", {"corners": [_xyz(x, 0.0, z) for x, z in corners]}
+        objects = self._matching(kind, value)
+        if not objects:
+            return False, f"GetShortestPath: no object {what} {value!r} in the scene", None
+        # a NavMesh path ends on its target: here on the object's nearest approach point, if it has them
+        ends = [q for i in objects for q in self.scene.objects[i].approach]
+        return self._path(("approach", kind, value), sx, sz, ends=ends)
 
     def _act_path_to_point(self, action: str, p: dict) -> tuple[bool, str, object]:
         sx, sz = self._start_of(p)
         target = p["target"] if "target" in p else {"x": p["x"], "z": p["z"]}
         tx, tz = _finite(target["x"], "target.x"), _finite(target["z"], "target.z")
-        return self._path(("point", round(tx, 3), round(tz, 3)), sx, sz, (tx, tz))
+        return self._path(("point", round(tx, 3), round(tz, 3)), sx, sz, goal=(tx, tz))
 
     def _act_pass(self, action: str, p: dict) -> tuple[bool, str, None]:
         return True, "", None
@@ -490,15 +482,11 @@ class EmbeddedController:
         cur = self._cur
         if key in cur.goal_cache:
             return cur.goal_cache[key]
-        s, nav = cur.scene, cur.nav
-        kind, value = key
-        objs = [i for i, o in enumerate(s.objects) if (o.object_type if kind == "type" else o.object_id) == value]
+        s = cur.scene
         goal = np.zeros(s.shape, bool)
-        cells = np.argwhere(nav.reachable)
-        cx = s.origin[0] + cells[:, 1] * s.cell
-        cz = s.origin[1] + cells[:, 0] * s.cell
+        cells, cx, cz = self._reachable_centres()
         out = np.zeros(len(s.objects), bool)
-        for o in objs:
+        for o in self._matching(*key):
             ox, oy, oz = cur.centres[o]
             d = np.hypot(cx - ox, cz - oz)
             found = False
@@ -515,33 +503,37 @@ class EmbeddedController:
                 if found:
                     break
             if not found and len(d):  # nowhere to see it from: the closest reachable cells (NavMesh style)
-                near = d <= d.min() + s.cell
-                goal[cells[near, 0], cells[near, 1]] = True
+                goal[self._nearest_cells(cells, d)] = True
         cur.goal_cache[key] = goal
         return goal
 
-    def _approach_points(self, kind: str, value: str) -> list[tuple[float, float]]:
-        return [q for o in self.scene.objects if (o.object_type if kind == "type" else o.object_id) == value
-                for q in o.approach]
+    def _matching(self, kind: str, value: str) -> list[int]:
+        """Indices of the scene's objects of type `value` (kind "type") or with id `value` ("id")."""
+        return [i for i, o in enumerate(self.scene.objects) if (o.object_type if kind == "type" else o.object_id) == value]
+
+    def _reachable_centres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(cells (n, 2) as (row, col), their centres' x, z) of the reachable grid."""
+        s = self.scene
+        cells = np.argwhere(self._cur.nav.reachable)
+        return cells, s.origin[0] + cells[:, 1] * s.cell, s.origin[1] + cells[:, 0] * s.cell
+
+    def _nearest_cells(self, cells: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of the reachable cells within a cell of the nearest (`d`: their distances to an object)."""
+        near = d <= d.min() + self.scene.cell
+        return cells[near, 0], cells[near, 1]
 
     def approach_sources(self, kind: str, value: str) -> np.ndarray:
         """Where AI2-THOR's GetShortestPath to an object ends (not the goal cells success uses): the
         object's approach points, or, for an object without them, the reachable cells nearest it."""
-        cur = self._cur
-        s, nav = cur.scene, cur.nav
+        s, nav = self.scene, self._cur.nav
         sources = np.full(s.shape, np.inf)
-        cells = np.argwhere(nav.reachable)
-        cx, cz = s.origin[0] + cells[:, 1] * s.cell, s.origin[1] + cells[:, 0] * s.cell
-        for o in s.objects:
-            if (o.object_type if kind == "type" else o.object_id) != value:
-                continue
-            if o.approach:
-                for x, z in o.approach:
-                    sources = np.minimum(sources, planner.point_sources(nav, x, z))
-            elif len(cells):
-                d = np.hypot(cx - o.position[0], cz - o.position[2])
-                near = d <= d.min() + 1e-6
-                sources[cells[near, 0], cells[near, 1]] = 0.0
+        cells, cx, cz = self._reachable_centres()
+        for i in self._matching(kind, value):
+            o = s.objects[i]
+            for x, z in o.approach:
+                sources = np.minimum(sources, planner.point_sources(nav, x, z))
+            if not o.approach and len(cells):
+                sources[self._nearest_cells(cells, np.hypot(cx - o.position[0], cz - o.position[2]))] = 0.0
         return sources
 
     def distance_field(self, key: tuple) -> tuple[np.ndarray, np.ndarray]:
@@ -571,11 +563,19 @@ class EmbeddedController:
         return planner.path_corners(self._cur.nav, field, sources, self.x if x is None else x,
                                     self.z if z is None else z)
 
-    def _path(self, key: tuple, sx: float, sz: float, goal) -> tuple[bool, str, object]:
+    def _path(self, key: tuple, sx: float, sz: float, goal: tuple[float, float] | None = None,
+              ends: list | None = None) -> tuple[bool, str, object]:
+        """The corners down `key`'s field from (sx, sz): on to `goal` (a point query: the path is
+        pulled taut through it), or to the nearest of `ends` after the source cell reached (an
+        object's approach points: where the dataset's paths ended, appended as they are)."""
         field, sources = self.distance_field(key)
         corners = planner.path_corners(self._cur.nav, field, sources, sx, sz, goal)
         if corners is None:
             return False, f"no path from ({sx:.2f}, {sz:.2f}) to {key[1:]}", None
+        if ends:
+            end = min(ends, key=lambda q: math.dist(q, corners[-1]))
+            if math.dist(end, corners[-1]) > 1e-6:
+                corners.append(end)
         return True, "", {"corners": [_xyz(x, 0.0, z) for x, z in corners]}
 
     # ----- observation -----
@@ -611,13 +611,13 @@ class EmbeddedController:
     def _frames_at(self, renderer: Renderer, x: float, z: float, yaw: float, horizon: float) -> tuple:
         """(rgb, depth) at a pose, read-only as AI2-THOR's frames are, so an unchanged pose (a failed
         action) hands out the same arrays again."""
-        key = (renderer, x, z, yaw, horizon)  # the renderer itself: RandomizeMaterials makes new ones
-        if self._frame_key is None or key[0] is not self._frame_key[0] or key[1:] != self._frame_key[1:]:
+        key = (x, z, yaw, horizon)
+        if renderer is not self._frame_renderer or key != self._frame_key:  # RandomizeMaterials: new renderers
             rgb, depth = renderer.render(x, z, AGENT_HEIGHT, yaw, horizon)
             rgb.flags.writeable = False
             if depth is not None:
                 depth.flags.writeable = False
-            self._frame_key, self._frame = key, (rgb, depth)
+            self._frame_renderer, self._frame_key, self._frame = renderer, key, (rgb, depth)
         return self._frame
 
 

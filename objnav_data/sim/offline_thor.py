@@ -62,11 +62,23 @@ def install_from_environment() -> None:
         install(os.environ[DATASET_ENV] or None)
 
 
-def child_environment(dataset_dir: str | Path | None, base: dict | None = None) -> dict:
+def dataset_root(dataset_dir: str | Path | None) -> Path | None:
+    """The RoboTHOR episodes the FloorPlan_* scenes are rebuilt from: `dataset_dir`, or the default
+    copy (None when there is none: procedural scenes only); one line when it holds no episodes."""
+    from objnav_data.dataset.episodes import default_dataset_dir
+
+    root = Path(dataset_dir) if dataset_dir is not None else default_dataset_dir()
+    if root is not None and not any(root.glob("*/episodes")):
+        raise ObjnavError(f"--dataset-dir {root}: no SPLIT/episodes folders there; fetch the episodes with "
+                          "`objnav-data fetch robothor-2021 --dest DIR`")
+    return root
+
+
+def child_environment(dataset_dir: Path | None) -> dict:
     """The environment of a Python started offline: the start-up hook first on PYTHONPATH, the
     dataset directory, and DISPLAY set when absent (AI2-THOR programs start an X server without one;
     nothing is drawn offline)."""
-    env = dict(os.environ if base is None else base)
+    env = dict(os.environ)
     env[DATASET_ENV] = "" if dataset_dir is None else str(Path(dataset_dir).resolve())
     rest = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p and p != str(SITE_DIR)]
     env["PYTHONPATH"] = os.pathsep.join([str(SITE_DIR), *rest])
@@ -78,12 +90,7 @@ def child_environment(dataset_dir: str | Path | None, base: dict | None = None) 
 def offline_ai2thor(dataset_dir: str | Path | None = None):
     """Within the block, `ai2thor.controller.Controller(...)` is an `EmbeddedController` here and in
     the Pythons started from here (spawned workers); both restored on exit."""
-    from objnav_data.dataset.episodes import default_dataset_dir
-
-    root = dataset_dir if dataset_dir is not None else default_dataset_dir()
-    if root is not None and not Path(root).is_dir():
-        raise ObjnavError(f"{root}: dataset directory not found (the RoboTHOR SPLIT/episodes files); "
-                          "fetch it with `objnav-data fetch robothor-2021 --dest DIR`")
+    root = dataset_root(dataset_dir)
     module = ai2thor_controller_module()
     saved_class = module.Controller
     saved_env = {k: os.environ.get(k) for k in (DATASET_ENV, "PYTHONPATH", "DISPLAY")}

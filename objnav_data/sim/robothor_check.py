@@ -51,7 +51,6 @@ def check_scene(scene_name: str, dataset_dir: str | Path, splits: tuple[str, ...
     ctrl = EmbeddedController(scene_name, dataset_dir=dataset_dir, width=16, height=16)
     scene, nav = ctrl.scene, ctrl.navigation
     episodes = [e for e in scene_episodes(scene_name, dataset_dir) if splits is None or e.split in splits]
-    fields: dict[tuple[float, float], np.ndarray] = {}
     reachable = within = path_within = 0
     ratios, path_ratios = [], []
     for e in episodes:
@@ -59,10 +58,9 @@ def check_scene(scene_name: str, dataset_dir: str | Path, splits: tuple[str, ...
         i, j = scene.cell_of(sx, sz)
         ok = 0 <= i < scene.shape[0] and 0 <= j < scene.shape[1] and bool(nav.reachable[i, j])
         reachable += ok
-        end = (round(e.shortest_path[-1][0], 3), round(e.shortest_path[-1][2], 3))
-        if end not in fields:
-            fields[end] = planner.distance_field(nav, planner.point_sources(nav, *end))
-        good, ratio = _fits(e.shortest_path_length, planner.distance_at(nav, fields[end], sx, sz), tolerance)
+        end = ("point", round(e.shortest_path[-1][0], 3), round(e.shortest_path[-1][2], 3))
+        field, _ = ctrl.distance_field(end)  # cached per path end by the controller
+        good, ratio = _fits(e.shortest_path_length, planner.distance_at(nav, field, sx, sz), tolerance)
         within += bool(good and ok)
         ratios.append(ratio)
         ev = ctrl.step("GetShortestPath", objectType=e.object_type, position={"x": sx, "y": 0.0, "z": sz})
