@@ -104,7 +104,7 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
         for j in reversed(jobs):
             found = _finished_row(Path(config.out), j[0])
             if found is not None:
-                take(j[0], found, "(lost worker)", 0.0)
+                take(j[0], found, "lost_worker", 0.0)  # finished on a node since gone
             else:
                 todo.appendleft(j)
         load[new_actor()] = 0
