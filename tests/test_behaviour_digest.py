@@ -16,12 +16,19 @@ backend (issue 19) seeds a recording's policy per episode (from the seed and the
 any worker on any machine re-runs an episode identically), where one generator ran across a worker's
 episodes: the random recording was written anew; the expert's, deterministic, stayed. The first wave's
 agent and env processes are pinned below, so the CPU defaults can move without touching this.
+
+A digest may have more than one known value: torch picks its kernels by CPU, and on an AMD EPYC
+with AVX2 only (torch's capability "AVX2") the same code, packages and seeds train other bits than
+on the machines the digests were first made on. The recordings of scripted policies are the same
+everywhere; the five that depend on learnt weights have a second value, made on that machine from
+the unchanged code (dc44bb7) and equal over two runs there. A new kind of CPU may need its own.
 """
 
 import json
 from pathlib import Path
 
 import pytest
+import torch
 
 from behaviour_digest import recording_digest, run_digest
 from objnav_data.cli.record import main as record_main
@@ -56,11 +63,18 @@ def made(tmp_path_factory) -> Path:
     return d
 
 
+def check(name: str, digest: str) -> None:
+    known = EXPECTED[name]
+    assert digest in known, (f"{name}: digest {digest} is none of the {len(known)} known for it; torch's kernels "
+                             f"on this CPU ({torch.backends.cpu.get_cpu_capability()}) give other bits, or the "
+                             "behaviour changed (see the module docstring)")
+
+
 @pytest.mark.parametrize("name", ["rec_expert", "rec_random", "rec_live"])
 def test_recordings_unchanged(made, name):
-    assert recording_digest(made / name) == EXPECTED[name]
+    check(name, recording_digest(made / name))
 
 
 @pytest.mark.parametrize("name", ["live", "rnd", "replay_ppo", "replay_bc"])
 def test_trained_weights_and_losses_unchanged(made, name):
-    assert run_digest(made / name) == EXPECTED[name]
+    check(name, run_digest(made / name))
