@@ -34,7 +34,8 @@ PROFILE = [("env step (sim, rewards, vector env)", "time_env_s"), ("policy forwa
 def live(cfg: TrainConfig) -> dict:
     stamps: list[float] = []
     t0 = time.perf_counter()
-    result = train(cfg, log=lambda line: stamps.append(time.perf_counter()) if "update " in line else None)
+    result = train(cfg, log=lambda line: stamps.append(time.perf_counter()) if line.startswith("[") else None)
+    # (progress lines only: the last update's validation is not an update's cost)
     rows = result["rows"][2:]  # after two updates of warm-up (scene loading, goal fields)
     n = cfg.workers * cfg.rollout
     wall = stamps[-1] - stamps[1]

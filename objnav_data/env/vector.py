@@ -34,7 +34,8 @@ MODES = ("in_process", "processes")
 
 def batch_infos(infos: list[dict | None]) -> dict:
     """Per-env info dicts (None: no info for that env) as gymnasium's vector info: per key an
-    array over envs (numbers as numbers, anything else as objects) and a `_key` mask."""
+    array over envs (numbers as numbers, anything else as objects) and a `_key` mask. A key every
+    env has (most of them, every step) takes one pass over the envs."""
     n = len(infos)
     keys: dict[str, None] = {}
     for info in infos:
@@ -42,14 +43,22 @@ def batch_infos(infos: list[dict | None]) -> dict:
             keys.update(dict.fromkeys(info))
     out: dict = {}
     for key in keys:
-        values = [info.get(key) if info else None for info in infos]
-        mask = np.array([bool(info) and key in info for info in infos])
-        given = [v for v, m in zip(values, mask) if m]
+        try:
+            values = [info[key] for info in infos]
+            mask, given = np.ones(n, bool), values
+        except (KeyError, TypeError):  # missing from some envs' infos, or an env without one
+            mask = np.array([bool(info) and key in info for info in infos])
+            values = [info.get(key) if info else None for info in infos]
+            given = [v for v, m in zip(values, mask) if m]
+        kind = type(given[0])
         if all(isinstance(v, dict) for v in given):
             out[key] = batch_infos([v if m else None for v, m in zip(values, mask)])
-        elif all(type(v) in (bool, int, float) for v in given) and len({type(v) for v in given}) == 1:
-            arr = np.zeros(n, dtype=type(given[0]))
-            arr[mask] = given
+        elif kind in (bool, int, float) and all(type(v) is kind for v in given):
+            if len(given) == n:
+                arr = np.array(given, dtype=kind)
+            else:
+                arr = np.zeros(n, dtype=kind)
+                arr[mask] = given
             out[key] = arr
         else:
             arr = np.empty(n, dtype=object)
