@@ -133,8 +133,10 @@ def test_bad_input_is_one_line_and_exit_2(work, program, args):
     assert not left, f"left behind: {sorted(map(str, left))[:5]}"
 
 
-def test_a_full_disk_while_recording_is_one_line_and_keeps_finished_episodes(tmp_path, monkeypatch, capsys):
-    """ENOSPC from the writer's writev after a few episodes: one line, exit 1, the finished ones intact."""
+@pytest.mark.parametrize("writer", ["inline", "thread"])
+def test_a_full_disk_while_recording_is_one_line_and_keeps_finished_episodes(tmp_path, monkeypatch, capsys, writer):
+    """ENOSPC from the writer's writev after a few episodes: one line, exit 1, the finished ones intact
+    (with the writer thread too: its error is raised in the stepping thread)."""
     import errno
     import os as _os
 
@@ -150,7 +152,7 @@ def test_a_full_disk_while_recording_is_one_line_and_keeps_finished_episodes(tmp
 
     monkeypatch.setattr("objnav_data.recording.mcap_write.os.writev", writev)
     out = tmp_path / "full"
-    rc = record_main(["--out", str(out), "--episodes", "30", "--size", "16", "--policy", "expert"])
+    rc = record_main(["--out", str(out), "--episodes", "30", "--size", "16", "--policy", "expert", "--writer", writer])
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip() and not line.startswith("recording:")]
     assert rc == 1 and len(err) == 1 and "No space left on device" in err[0] and "Traceback" not in err[0]
     done = sorted((out / "episodes").glob("*.mcap"))

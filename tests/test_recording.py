@@ -179,10 +179,14 @@ def test_resimulation_matches(raw_recording):
     assert record_main(["--resimulate", str(files[-1])]) == 0
 
 
-def test_sigkill_mid_episode_then_repair(tmp_path):
+@pytest.mark.parametrize("writer", ["inline", "thread"])
+def test_sigkill_mid_episode_then_repair(tmp_path, writer):
+    """Killed mid-episode: every finished file complete, the cut one a prefix that repair ends. With
+    the writer thread the files in flight are those of the last few steps handed over (at most
+    writer_thread.DEPTH): an episode the stepping thread ended may still be among them."""
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "40", "--size", "32",
-           "--policy", "expert", "--num-scenes", "1", "--flush-every", "2"]
+           "--policy", "expert", "--num-scenes", "1", "--flush-every", "2", "--writer", writer]
     first_size = {}  # a .part's size when first seen: its header, flushed at once
 
     def episode_in_flight() -> bool:
@@ -202,22 +206,26 @@ def test_sigkill_mid_episode_then_repair(tmp_path):
     kill_when(cmd, episode_in_flight, timeout=120, poll=0.005)
     complete = sorted((out / "episodes").glob("*.mcap"))
     parts = sorted((out / "episodes").glob(".*.part"))
-    assert len(complete) >= 3 and len(parts) == 1
+    assert len(complete) >= 3 and (len(parts) == 1 if writer == "inline" else 1 <= len(parts) <= 3)
     rec = Recording(out)
-    cut = read_episode(parts[0])
-    assert len(cut.steps["step"]) >= 2 and cut.frames.shape[0] == len(cut.steps["step"])
+    cuts = [read_episode(p) for p in parts]
+    kept = [c for c in cuts if len(c.steps["step"])]  # a part the thread had only opened holds no step
+    assert kept and all(c.frames.shape[0] == len(c.steps["step"]) for c in kept)
+    assert len(kept[0].steps["step"]) >= (2 if writer == "inline" else 1)
     status = rec.index.column("status").to_pylist()
-    assert rec.index.num_rows == len(complete) + 1
-    assert status.count("truncated") == (1 if cut.truncated else 0)  # cut mid-episode, or killed at the rename
+    assert rec.index.num_rows == len(complete) + len(kept)
+    # cut mid-episode, or killed at the rename
+    assert status.count("truncated") == sum(c.truncated for c in kept)
     for p in complete:
         assert not read_episode(p, frames=False).truncated
     assert data_main(["repair", str(out)]) == 0
     assert not list((out / "episodes").glob(".*.part"))
     rec = Recording(out)
-    assert rec.index.num_rows == len(complete) + 1
-    repaired = rec.episode(cut.record_id)
-    assert len(repaired.steps["step"]) == len(cut.steps["step"]) and not repaired.path.name.endswith(".part")
-    assert repaired.summary["ended_by"] == ("truncated" if cut.truncated else cut.summary["ended_by"])
+    assert rec.index.num_rows == len(complete) + len(kept)
+    for cut in kept:
+        repaired = rec.episode(cut.record_id)
+        assert len(repaired.steps["step"]) == len(cut.steps["step"]) and not repaired.path.name.endswith(".part")
+        assert repaired.summary["ended_by"] == ("truncated" if cut.truncated else cut.summary["ended_by"])
     assert data_main(["verify", str(out)]) == 0
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import struct
 import zlib
-from collections import defaultdict, deque
+from collections import defaultdict
 
 from objnav_data.recording.crc import crc32_combine
 
@@ -42,26 +42,17 @@ def _record(op: int, content: bytes) -> bytes:
 
 
 class McapWriter:
-    """`register_schema`, `register_channel`, `add_message`, `flush`, `finish` on an unbuffered binary file.
+    """`register_schema`, `register_channel`, `add_message`, `flush`, `finish` on an unbuffered
+    binary file, in the caller's thread (the recorder's writer thread, when it has one: zlib, zstd,
+    lz4 and `writev` release the GIL)."""
 
-    With an `executor` (one worker thread, shared by the files of a recording) the bytes are
-    CRC'd, compressed and written there, off the caller's thread: `flush()` hands the chunk over
-    and returns; zlib, zstd, lz4 and `writev` release the GIL, so the caller steps the simulator
-    meanwhile. At most `max_inflight` chunks wait; `finish()` returns at once too, and `wait()`
-    (or `result()` of what finish returns) blocks until the file is whole. Errors of the worker
-    are raised in the caller at its next call. Without an executor everything runs inline.
-    """
-
-    def __init__(self, file, compression: str = "", profile: str = "", library: str = "objnav",
-                 executor=None, max_inflight: int = 2) -> None:
+    def __init__(self, file, compression: str = "", profile: str = "", library: str = "objnav") -> None:
         if compression not in ("", "zstd", "lz4"):
             raise ValueError(f"unsupported compression {compression!r}")
         self._f = file
         self._fd = file.fileno() if file is not None else None
         self.compression = compression
-        self._executor, self._max_inflight = executor, max_inflight
-        self._jobs: deque = deque()
-        # caller's side: what the next chunk holds, and records not written yet
+        # what the next chunk holds, and records not written yet
         self._pending: list = [MAGIC, _record(OP_HEADER, _str(profile) + _str(library))]
         self._schemas: list[bytes] = []  # schema records, repeated in the summary
         self._channels: list[bytes] = []
@@ -71,7 +62,7 @@ class McapWriter:
         self._chunk_index: dict[int, list[tuple[int, int]]] = defaultdict(list)
         self._counts: dict[int, int] = defaultdict(int)
         self._n_messages = 0
-        # writer's side (the worker thread's when there is one)
+        # what is written
         self._offset = 0
         self._data_crc = 0  # CRC-32 of every byte written so far, until the data end
         self._chunk_indexes: list[bytes] = []
@@ -117,30 +108,15 @@ class McapWriter:
             self._chunk_start = self._chunk_end = None
             self._chunk_index = defaultdict(list)
         if pending or chunk:
-            self._submit(self._write_chunk, pending, chunk)
+            self._write_chunk(pending, chunk)
 
-    def finish(self, then=None):
-        """Last chunk, data end, summary section, footer; then `then()` (e.g. close and rename) in
-        the same order. Returns what `wait()` waits for."""
+    def finish(self) -> None:
+        """Last chunk, data end, summary section, footer."""
         self.flush()
         counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in sorted(self._counts.items()))
-        self._submit(self._write_summary, counts, self._n_messages, then)
-        return self
+        self._write_summary(counts, self._n_messages)
 
-    def wait(self) -> None:
-        """Until everything handed over is written (raises the worker's error, if any)."""
-        while self._jobs:
-            self._jobs.popleft().result()
-
-    # ----- the writer's side -----
-    def _submit(self, fn, *args) -> None:
-        if self._executor is None:
-            fn(*args)
-            return
-        self._jobs.append(self._executor.submit(fn, *args))
-        while len(self._jobs) > self._max_inflight or (self._jobs and self._jobs[0].done()):
-            self._jobs.popleft().result()
-
+    # ----- bytes to the file -----
     def _write(self, parts: list, crc: bool = True) -> None:
         """Write `parts` in order; `crc=False` when the caller has added them to the data CRC itself."""
         if crc:
@@ -212,7 +188,7 @@ class McapWriter:
         self._start_time = t0 if self._start_time is None else min(self._start_time, t0)
         self._end_time = t1 if self._end_time is None else max(self._end_time, t1)
 
-    def _write_summary(self, counts: bytes, n_messages: int, then) -> None:
+    def _write_summary(self, counts: bytes, n_messages: int) -> None:
         self._write([_record(OP_DATA_END, _U32.pack(self._data_crc))], crc=False)
         summary_start = self._offset
         stats = _record(OP_STATISTICS, (
@@ -237,8 +213,6 @@ class McapWriter:
         parts.append(MAGIC)
         self._write(parts, crc=False)
         self.bytes_written = self._offset
-        if then is not None:
-            then()
 
 
 def _advance(parts: list, n: int) -> list:

@@ -23,7 +23,6 @@ import math
 import os
 import time
 import uuid
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -42,6 +41,7 @@ from objnav_data.recording import schema as rs
 from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.schema import BREAKDOWN_FIELDS, recording_id_of, schema_data, write_index
+from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread, owned
 
 IMAGE_CODECS = ("raw", "png", "jpeg")
 WRITERS = ("inline", "thread")
@@ -55,8 +55,8 @@ class RecorderOptions:
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
-    # where files are written: inline (in the stepping thread) or thread (CRCs, compression and writes
-    # on a writer thread); measured against each other in bench/record_speed.py
+    # where files are made: inline (in the stepping thread) or thread (an episode's whole file work on
+    # the recording's writer thread: writer_thread.py); measured against each other in bench/record_speed.py
     writer: str = "inline"
 
     def __post_init__(self) -> None:
@@ -148,18 +148,15 @@ class EpisodeWriter:
     """One episode's MCAP file; `step()` after every env step, done when it returns True."""
 
     def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
-                 policy: str, options: RecorderOptions, seed: int = 0, executor=None) -> None:
-        if not isinstance(start, EpisodeStart) or not isinstance(first, StepRecord):
-            raise ObjnavError("recording needs an ObjectNavEnv's reset records (info['episode_start'] and "
-                              "info['record'])")
+                 policy: str, options: RecorderOptions, seed: int = 0) -> None:
+        _check_records(start, first)
         self.directory, self.record_id, self.options, self.start = directory, record_id, options, start
         self.policy = policy
         self.action_names = start.config.action_names
         self.final = directory / f"{record_id}.mcap"
         self.part = directory / f".{record_id}.mcap.part"
         self._file = open(self.part, "wb", buffering=0)
-        self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression],  # chunks cut by flush()
-                             executor=executor)
+        self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression])  # chunks cut by flush()
         self.bytes: int | None = None  # the finished file's size, once it is written
         self._channels: dict[str, int] = {}
         self.t = 0
@@ -168,6 +165,7 @@ class EpisodeWriter:
         self.counts = np.zeros(len(self._cells), np.uint16)  # the env's visit counts, as its records give them
         self._counts_image = np.zeros(g.shape, np.uint16)
         self.return_intrinsic = 0.0
+        self._end = self._last = None
         now = time.time_ns()
         self._write_start(now, seed)
         self._pending = (obs, first)
@@ -286,6 +284,7 @@ class EpisodeWriter:
         if self.t % self.options.visits_every == 0 and not done:
             self._write_visits(t_ns)
         if done:
+            self._end, self._last = end, record
             self._finish(obs, record, end, t_ns)
             return True
         if self.t % self.options.flush_every == 0:
@@ -302,39 +301,44 @@ class EpisodeWriter:
                                      cells_visited=record.cells_visited, target_seen=record.target_seen)
         self._put("/objnav/summary", summary, t_ns)
         self.summary = summary
-        self._w.finish(then=self._close)
-
-    def _close(self) -> None:
-        """After the footer (on the writer thread, when there is one): the file is whole; name it."""
-        self._file.close()
+        self._w.finish()
+        self._file.close()  # the file is whole: name it
         os.replace(self.part, self.final)
         self.bytes = self._w.bytes_written
 
     def wait(self) -> None:
-        """Until the file is written (at once without a writer thread)."""
-        try:
-            self._w.wait()
-        except OSError as exc:
-            raise ObjnavError(f"{self.part}: cannot be written ({exc.strerror or exc}); the finished episodes are "
-                              "kept (free space, then objnav-data repair)") from None
+        """Until the file is written (it is, when step() returned True, in this thread)."""
 
     def abort(self) -> None:
         """Leave the file as a truncated `.part` (what a crash would leave), flushed."""
         try:
             self._w.flush()
-            self._w.wait()
             self._file.close()
         except (OSError, ValueError):
             pass
 
     def index_row(self) -> dict:
-        ep, m = self.start.episode, self.summary
-        return {"record_id": self.record_id, "episode_id": ep.id, "scene": ep.scene, "target": ep.object_type,
-                "split": ep.split, "difficulty": self.start.difficulty, "policy": self.policy,
-                "backend": self.start.config.sim, "steps": m.steps, "success": m.success, "spl": m.spl,
-                "path_length": m.path_length, "shortest_path_length": ep.shortest_path_length,
-                "return_total": m.return_total, "ended_by": m.ended_by, "status": "complete",
-                "file": f"episodes/{self.final.name}", "bytes": self.bytes}  # bytes: None until written
+        return index_row(self.record_id, self.final.name, self.start, self.policy, self._end, self._last,
+                         self.bytes)
+
+
+def _check_records(start, first) -> None:
+    if not isinstance(start, EpisodeStart) or not isinstance(first, StepRecord):
+        raise ObjnavError("recording needs an ObjectNavEnv's reset records (info['episode_start'] and "
+                          "info['record'])")
+
+
+def index_row(record_id: str, file_name: str, start: EpisodeStart, policy: str, end: EpisodeEnd,
+              last: StepRecord, n_bytes: int | None = None) -> dict:
+    """A finished episode's index row, from its start, its end and its last step's record (the
+    values its summary message holds); `bytes` None until the file is written."""
+    ep = start.episode
+    return {"record_id": record_id, "episode_id": ep.id, "scene": ep.scene, "target": ep.object_type,
+            "split": ep.split, "difficulty": start.difficulty, "policy": policy, "backend": start.config.sim,
+            "steps": int(end.episode_length), "success": bool(end.success), "spl": float(end.spl),
+            "path_length": float(last.path_length), "shortest_path_length": ep.shortest_path_length,
+            "return_total": float(end.return_total), "ended_by": end.ended_by, "status": "complete",
+            "file": f"episodes/{file_name}", "bytes": n_bytes}
 
 
 class RecordingWriter:
@@ -358,7 +362,7 @@ class RecordingWriter:
         self.rows: list[dict] = []
         self.bytes = 0
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
-        self._executor = ThreadPoolExecutor(1, thread_name_prefix="objnav-writer") if options.writer == "thread" else None
+        self._thread = WriterThread() if options.writer == "thread" else None
         self._seq = 0
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
             meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
@@ -373,8 +377,14 @@ class RecordingWriter:
         seq = self._seq if seq is None else seq
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
-        return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed,
-                             executor=self._executor)
+        if self._thread is None:
+            return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed)
+        _check_records(start, first)
+        obs = owned(obs)
+        return BackgroundEpisode(
+            self._thread, lambda: EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options,
+                                                seed),
+            lambda end, last: index_row(record_id, f"{record_id}.mcap", start, policy, end, last))
 
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
@@ -388,9 +398,14 @@ class RecordingWriter:
 
     def drain(self) -> None:
         """Until every finished episode is written (its file renamed, its row's bytes known)."""
+        if self._thread is not None:
+            try:
+                self._thread.join()
+            except OSError as exc:
+                raise ObjnavError(f"{self.episodes_dir}: an episode file cannot be written ({exc.strerror or exc}); "
+                                  "the finished episodes are kept (free space, then objnav-data repair)") from None
         while self._writing:
             episode, row = self._writing.pop(0)
-            episode.wait()
             row["bytes"] = episode.bytes
             self.bytes += episode.bytes
 
@@ -403,9 +418,9 @@ class RecordingWriter:
 
     def shutdown(self) -> None:
         """Stop the writer thread (after what it holds is written) and release the lock."""
-        if self._executor is not None:
-            self._executor.shutdown(wait=True)
-            self._executor = None
+        if self._thread is not None:
+            self._thread.close()
+            self._thread = None
         self.release()
 
     def release(self) -> None:
