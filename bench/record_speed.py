@@ -4,9 +4,9 @@ Run: .venv/bin/python bench/record_speed.py [--rounds 3] [--long 12] [--short 20
 
 For 224x224 and 64x64 frames, long episodes (the expert, ~30-250 steps) and short ones (a
 random policy, ~5 steps: most episodes early in training), the same env, actions and reset seeds:
-- overhead of `RecordingWriter` (raw frames, CRCs on; chunks uncompressed, zstd, zstd with the
-  writer thread) and of Minari's `DataCollector` (Arrow storage; its dataset written at the end
-  included; needs `pip install "minari[create]"`) over the bare env loop, in %,
+- overhead of `RecordingWriter` (raw frames, CRCs on; inline: chunks uncompressed and zstd; on the
+  writer thread: zstd, lz4 and uncompressed) and of Minari's `DataCollector` (Arrow storage; its dataset written at the end
+  included; `minari[create]` is installed on demand) over the bare env loop, in %,
   median over `--rounds` interleaved rounds (this VM's speed moves by a third between runs);
 - reading back: steps/s decoded (frames and scalars) by the project's reader and by Minari;
 - size and cost per step of the frame codecs and chunk compressions (raw/none, raw/zstd, raw/lz4,
@@ -29,6 +29,7 @@ from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy, RandomPolicy
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter
+from on_demand import have  # bench/, the script's directory
 
 
 def loop(env, n: int, policy: str, writer: RecordingWriter | None = None) -> int:
@@ -78,7 +79,9 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
                    order="sequential")
     steps = loop(env, n, policy)  # warm-up, and the step count
     modes = {"none": RecorderOptions("raw", compression="none"), "zstd": RecorderOptions("raw", compression="zstd"),
-             "zstd+thread": RecorderOptions("raw", compression="zstd", writer="thread")}
+             "zstd+thread": RecorderOptions("raw", compression="zstd", writer="thread"),
+             "lz4+thread": RecorderOptions("raw", compression="lz4", writer="thread"),
+             "none+thread": RecorderOptions("raw", compression="none", writer="thread")}
     t = {"bare": [], **{m: [] for m in modes}, "minari": []}
     for r in range(rounds):  # interleaved: every side sees the same machine weather
         t["bare"].append(timed(lambda: loop(env, n, policy)))
@@ -89,9 +92,10 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     bare = statistics.median(t["bare"])
     over = {k: 100 * (statistics.median(v) / bare - 1) for k, v in t.items() if k != "bare"}
     print(f"{size}x{size} {policy:<6} ({n} episodes, {steps} steps, {steps / n:.0f} per episode): bare "
-          f"{bare / steps * 1e6:.0f} us/step; recorded raw frames, chunks uncompressed {over['none']:+.0f}%, zstd "
-          f"{over['zstd']:+.0f}%, with the writer thread {over['zstd+thread']:+.0f}%; Minari DataCollector "
-          f"(arrow) {over['minari']:+.0f}%  (median of {rounds})")
+          f"{bare / steps * 1e6:.0f} us/step; recorded raw frames, inline: chunks uncompressed {over['none']:+.0f}%, "
+          f"zstd {over['zstd']:+.0f}%; writer thread: zstd {over['zstd+thread']:+.0f}%, lz4 {over['lz4+thread']:+.0f}%, "
+          f"uncompressed {over['none+thread']:+.0f}%; Minari DataCollector (arrow) {over['minari']:+.0f}%  "
+          f"(median of {rounds})")
     # reading back, both
     import minari
 
@@ -126,6 +130,8 @@ def main() -> None:
     ap.add_argument("--long", type=int, default=12, help="expert episodes per round")
     ap.add_argument("--short", type=int, default=200, help="random-policy episodes per round")
     args = ap.parse_args()
+    if not have("jax", "minari[create]"):  # Minari's DataCollector needs jax
+        return
     tmp = Path(tempfile.mkdtemp(prefix="objnav-bench-"))
     try:
         for size in (224, 64):

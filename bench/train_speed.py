@@ -12,9 +12,6 @@ Prints figures; asserts nothing.
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -24,6 +21,8 @@ import numpy as np
 from objnav_data.env.rewards import reward_config
 from objnav_train.config import ReplayConfig, TrainConfig
 from objnav_train.run import train
+
+from on_demand import have  # bench/, the script's directory
 
 PROFILE = [("env step (sim, rewards, vector env)", "time_env_s"), ("policy forward (rollout)", "time_policy_s"),
            ("storage, RND, bookkeeping (rollout)", "rollout_other"), ("GAE", "time_advantages_s"),
@@ -50,19 +49,10 @@ def live(cfg: TrainConfig) -> dict:
             "profile": {label: med[key] * per for label, key in PROFILE}, "result": result}
 
 
-def _have(module: str, package: str) -> bool:
-    if importlib.util.find_spec(module) is None:
-        print(f"installing {package} for the yardstick (this bench only) ...", flush=True)
-        if subprocess.run([sys.executable, "-m", "pip", "install", "-q", package]).returncode:
-            print(f"  could not install {package}; yardstick skipped")
-            return False
-    return True
-
-
 def sb3(cfg: TrainConfig, updates: int, recurrent: bool = False) -> float | None:
     """SB3 PPO's (or sb3-contrib RecurrentPPO's, LSTM) end-to-end env steps/s on the same envs
     (shared scenes, as ours) and batch sizes."""
-    if not _have("stable_baselines3", "stable-baselines3") or (recurrent and not _have("sb3_contrib", "sb3-contrib")):
+    if not have("stable_baselines3", "stable-baselines3") or (recurrent and not have("sb3_contrib", "sb3-contrib")):
         return None
     import torch
     from stable_baselines3 import PPO
