@@ -78,7 +78,8 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=size, height=size,
                    order="sequential")
     steps = loop(env, n, policy)  # warm-up, and the step count
-    modes = {"none": RecorderOptions("raw", compression="none"), "zstd": RecorderOptions("raw", compression="zstd"),
+    modes = {"none": RecorderOptions("raw", compression="none", writer="inline"),
+             "zstd": RecorderOptions("raw", compression="zstd", writer="inline"),
              "zstd+thread": RecorderOptions("raw", compression="zstd", writer="thread"),
              "lz4+thread": RecorderOptions("raw", compression="lz4", writer="thread"),
              "none+thread": RecorderOptions("raw", compression="none", writer="thread")}

@@ -9,6 +9,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
@@ -23,9 +24,10 @@ from objnav_train.replay import ReplayStream, load_sequence
 from viewers.cli import main as view_main
 
 
-def record(out: Path, compression: str = "none", episodes: int = 3) -> Path:
+def record(out: Path, compression: str = "none", episodes: int = 3, writer: str = "thread") -> Path:
     assert record_main(["--out", str(out), "--episodes", str(episodes), "--size", "32", "--policy", "expert",
-                        "--split", "val", "--compression", compression, "--flush-every", "4"]) == 0
+                        "--split", "val", "--compression", compression, "--flush-every", "4",
+                        "--writer", writer]) == 0
     return out
 
 
@@ -305,9 +307,40 @@ def test_one_writer_per_recording(recordings, tmp_path, capsys):
     assert "not a directory" in capsys.readouterr().err
 
 
+def test_the_writer_thread_writes_the_periodic_index_itself(tmp_path):
+    """With the writer thread the every-N-episodes index is written on it, after those episodes' files."""
+    from objnav_data.env import make_env
+    from objnav_data.env.policies import ExpertPolicy
+    from objnav_data.recording.writer import RecorderOptions, RecordingWriter
+
+    def read_index(directory):
+        return pq.read_table(directory / "index.parquet")
+
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=6, width=32, height=32, order="sequential")
+    w = RecordingWriter(tmp_path / "r", RecorderOptions(writer="thread"), index_every=2)
+    for k in range(5):
+        obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+        ep, done, policy = w.begin(info["episode_start"], obs, info["record"], policy="expert"), False, ExpertPolicy()
+        while not done:
+            a = policy(env)
+            obs, _, term, trunc, info = env.step(a)
+            done = ep.step(a, obs, info["record"], info.get("episode_end"))
+        w.finished(ep)
+        if k == 3:
+            w._thread.join()  # the index the thread wrote after episode 4 (k == 3)
+            mid = read_index(tmp_path / "r")
+            assert mid.num_rows == 4 and mid.column("bytes").null_count == 0
+    w.close()
+    index = read_index(tmp_path / "r")
+    files = sorted((tmp_path / "r" / "episodes").glob("*.mcap"))
+    assert index.num_rows == 5 and index.column("bytes").to_pylist() == [p.stat().st_size for p in files]
+    assert w.bytes == sum(p.stat().st_size for p in files)
+    assert data_main(["verify", str(tmp_path / "r")]) == 0
+
+
 @pytest.mark.parametrize("writer", ["thread"])
 def test_the_writer_thread_writes_what_inline_writes(tmp_path, writer):
-    inline = record(tmp_path / "inline", "zstd")
+    inline = record(tmp_path / "inline", "zstd", writer="inline")
     assert record_main(["--out", str(tmp_path / writer), "--episodes", "3", "--size", "32", "--policy", "expert",
                         "--split", "val", "--compression", "zstd", "--flush-every", "4", "--writer", writer]) == 0
     a, b = Recording(inline), Recording(tmp_path / writer)

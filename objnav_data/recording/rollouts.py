@@ -48,7 +48,7 @@ class RecordConfig:
     image_codec: str = "raw"  # raw | png | jpeg
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
-    writer: str = "inline"  # inline | thread: where the files are written (data/README.md)
+    writer: str = "thread"  # thread | inline: where the files are written (data/README.md)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(split="val", order="sequential"))
 
     ALIASES: ClassVar[dict[str, str]] = {"reward": "env.reward"}

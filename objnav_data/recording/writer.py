@@ -44,7 +44,7 @@ from objnav_data.recording.schema import BREAKDOWN_FIELDS, recording_id_of, sche
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread, owned
 
 IMAGE_CODECS = ("raw", "png", "jpeg")
-WRITERS = ("inline", "thread")
+WRITERS = ("thread", "inline")
 COMPRESSIONS = {"none": "", "zstd": "zstd", "lz4": "lz4"}
 
 
@@ -55,9 +55,9 @@ class RecorderOptions:
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
-    # where files are made: inline (in the stepping thread) or thread (an episode's whole file work on
-    # the recording's writer thread: writer_thread.py); measured against each other in bench/record_speed.py
-    writer: str = "inline"
+    # where files are made: thread (an episode's whole file work on the recording's writer thread:
+    # writer_thread.py; the default, by measurement: data/README.md) or inline (in the stepping thread)
+    writer: str = "thread"
 
     def __post_init__(self) -> None:
         if self.image_codec not in IMAGE_CODECS:
@@ -322,6 +322,11 @@ class EpisodeWriter:
                          self.bytes)
 
 
+def _fill_bytes(writing: list) -> None:
+    for episode, row in writing:
+        row["bytes"] = episode.bytes
+
+
 def _check_records(start, first) -> None:
     if not isinstance(start, EpisodeStart) or not isinstance(first, StepRecord):
         raise ObjnavError("recording needs an ObjectNavEnv's reset records (info['episode_start'] and "
@@ -360,9 +365,8 @@ class RecordingWriter:
         self._lock = WriterLock(self.directory, "a recorder") if (meta is not None if lock is None else lock) else None
         self.options, self.prefix, self.index_every = options, prefix, index_every
         self.rows: list[dict] = []
-        self.bytes = 0
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
-        self._thread = WriterThread() if options.writer == "thread" else None
+        self._thread: WriterThread | None = None  # started by the first episode that wants it
         self._seq = 0
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
             meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
@@ -377,12 +381,14 @@ class RecordingWriter:
         seq = self._seq if seq is None else seq
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
+        if self._thread is None and self.options.writer == "thread":
+            self._thread = WriterThread()
         if self._thread is None:
             return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed)
         _check_records(start, first)
         obs = owned(obs)
         return BackgroundEpisode(
-            self._thread, lambda: EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options,
+            self._thread, record_id, lambda: EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options,
                                                 seed),
             lambda end, last: index_row(record_id, f"{record_id}.mcap", start, policy, end, last))
 
@@ -392,9 +398,18 @@ class RecordingWriter:
         self.rows.append(row)
         self._writing.append((episode, row))
         if self.index_every and len(self.rows) % self.index_every == 0:
-            self.drain()
-            write_index(self.directory, self.rows)
+            if self._thread is None:
+                self.drain()
+                write_index(self.directory, self.rows)
+            else:  # on the writer thread, after the episodes' files: the stepping thread does not wait
+                writing, self._writing, rows = self._writing, [], list(self.rows)
+                self._thread.submit(lambda: (_fill_bytes(writing), write_index(self.directory, rows)))
         return row
+
+    @property
+    def bytes(self) -> int:
+        """Bytes of the episode files written so far."""
+        return sum(r["bytes"] or 0 for r in self.rows)
 
     def drain(self) -> None:
         """Until every finished episode is written (its file renamed, its row's bytes known)."""
@@ -404,10 +419,8 @@ class RecordingWriter:
             except OSError as exc:
                 raise ObjnavError(f"{self.episodes_dir}: an episode file cannot be written ({exc.strerror or exc}); "
                                   "the finished episodes are kept (free space, then objnav-data repair)") from None
-        while self._writing:
-            episode, row = self._writing.pop(0)
-            row["bytes"] = episode.bytes
-            self.bytes += episode.bytes
+        writing, self._writing = self._writing, []
+        _fill_bytes(writing)
 
     def close(self) -> Path:
         try:

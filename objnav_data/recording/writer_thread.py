@@ -70,7 +70,9 @@ def owned(values: dict | None) -> dict | None:
 class BackgroundEpisode:
     """An `EpisodeWriter` made and driven on a `WriterThread`, with the same methods."""
 
-    def __init__(self, thread: WriterThread, make: Callable[[], object], row: Callable[[object, object], dict]) -> None:
+    def __init__(self, thread: WriterThread, record_id: str, make: Callable[[], object],
+                 row: Callable[[object, object], dict]) -> None:
+        self.record_id = record_id
         self._thread, self._row = thread, row
         self._writer = None
         self._end = self._last = None
