@@ -29,6 +29,10 @@ def connect(address: str = ""):
             ray.init(address=address or None, include_dashboard=False, log_to_driver=False,
                      configure_logging=False)
         except ConnectionError as exc:
+            if "token" in str(exc).lower():  # Ray 2.61 starts clusters with token authentication
+                raise ObjnavError(f"--ray-address {address}: the cluster asks for its authentication token and this "
+                                  "machine has none for it; put the head node's `ray get-auth-token` in "
+                                  "~/.ray/auth_token or in RAY_AUTH_TOKEN here") from None
             raise ObjnavError(f"--ray-address {address}: no Ray cluster there ({str(exc).splitlines()[0]}); "
                               "start one with `ray start --head` and pass the address it prints") from None
     return ray

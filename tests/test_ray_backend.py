@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import re
+import secrets
 import signal
 import socket
 import subprocess
@@ -45,6 +46,10 @@ def _ray(*args: str) -> str:
 def cluster():
     """Head (2 CPUs) and a second node (2 CPUs) joined to it; both stopped afterwards."""
     pytest.importorskip("ray", reason="the ray extra: pip install '.[ray]' (make test installs it)")
+    # Ray 2.61 starts every cluster with token authentication: the nodes, and the drivers this
+    # process and its children start, share one token (older Rays ignore it)
+    token_before = os.environ.get("RAY_AUTH_TOKEN")
+    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     port = _free_port()
     common = ["--num-cpus", "2", "--object-store-memory", str(200 * 2**20), "--disable-usage-stats"]
     _ray("start", "--head", "--port", str(port), "--include-dashboard", "false", "--resources",
@@ -55,6 +60,10 @@ def cluster():
         yield address
     finally:
         subprocess.run([str(RAY), "stop", "--force"], capture_output=True, timeout=120)
+        if token_before is None:
+            os.environ.pop("RAY_AUTH_TOKEN", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN"] = token_before
 
 
 def _node_with(address: str, resource: str) -> str:
@@ -233,3 +242,20 @@ def test_driver_killed_mid_training_resumes_to_the_local_weights(cluster, tmp_pa
     a = torch.load(tmp_path / "local" / "checkpoints" / "latest.pt", weights_only=False)["agent"]
     b = torch.load(run / "checkpoints" / "latest.pt", weights_only=False)["agent"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_driver_without_the_clusters_token_is_one_line(cluster, tmp_path):
+    """Ray 2.61 clusters ask every driver for their token: one line naming where it goes, exit 2."""
+    import ray
+
+    if tuple(int(x) for x in ray.__version__.split(".")[:2]) < (2, 61):
+        pytest.skip(f"Ray {ray.__version__} starts clusters without token authentication")
+    env = {k: v for k, v in os.environ.items() if k != "RAY_AUTH_TOKEN"}
+    env["HOME"] = str(tmp_path)  # no ~/.ray/auth_token
+    done = subprocess.run([sys.executable, "-m", "objnav_data.cli.record", "--out", str(tmp_path / "rec"),
+                           "--episodes", "1", "--size", "16", "--backend", "ray", "--ray-address", cluster],
+                          capture_output=True, text=True, env=env, timeout=120)
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert done.returncode == 2 and len(lines) == 1 and "Traceback" not in done.stderr, done.stderr[-2000:]
+    assert "asks for its authentication token" in lines[0] and "no Ray cluster there" not in lines[0], lines[0]
+

@@ -85,13 +85,14 @@ class McapWriter:
         return cid
 
     def add_message(self, channel_id: int, log_time: int, data, publish_time: int, sequence: int = 0) -> None:
-        """Queue a message in the current chunk; `data` is any bytes-like object, not copied here
-        (nor changed by the caller until the chunk is written)."""
-        n = len(data)
+        """Queue a message in the current chunk; `data` is any bytes-like object or a tuple of them
+        (its parts in order), not copied here (nor changed by the caller until the chunk is written)."""
+        parts = data if isinstance(data, tuple) else (data,)
+        n = sum(len(p) for p in parts)
         self._chunk_index[channel_id].append((log_time, self._chunk_size))
         head = _MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time)
         self._chunk_parts.append(head)
-        self._chunk_parts.append(data)
+        self._chunk_parts.extend(parts)
         self._chunk_size += len(head) + n
         self._counts[channel_id] += 1
         self._n_messages += 1

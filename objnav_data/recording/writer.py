@@ -96,18 +96,19 @@ def _varint(n: int) -> bytes:
 _RAW_DATA_TAG = _varint((RawImage.DESCRIPTOR.fields_by_name["data"].number << 3) | 2)
 
 
-def encode_raw_image(frame: np.ndarray, encoding: str, t_ns: int, frame_id: str = "camera") -> bytes:
-    """A serialized foxglove.RawImage, the pixels copied once (protobuf would copy them twice)."""
+def encode_raw_image(frame: np.ndarray, encoding: str, t_ns: int, frame_id: str = "camera") -> tuple:
+    """A serialized foxglove.RawImage as its parts: the fields, then the pixels as they are (not
+    copied here; protobuf would copy them twice), for `McapWriter.add_message`."""
     frame = np.ascontiguousarray(frame)
     head = RawImage(width=frame.shape[1], height=frame.shape[0], encoding=encoding,
                     step=frame.shape[1] * (frame.itemsize * (frame.shape[2] if frame.ndim == 3 else 1)),
                     frame_id=frame_id)
     head.timestamp.FromNanoseconds(t_ns)
-    return b"".join((head.SerializeToString(), _RAW_DATA_TAG, _varint(frame.nbytes), memoryview(frame).cast("B")))
+    return b"".join((head.SerializeToString(), _RAW_DATA_TAG, _varint(frame.nbytes))), memoryview(frame).cast("B")
 
 
 def encode_image(frame: np.ndarray, codec: str, quality: int = 90, t_ns: int = 0):
-    """A frame as a serialized foxglove.RawImage (rgb8) or a foxglove.CompressedImage (png, jpeg)."""
+    """A frame as a serialized foxglove.RawImage (rgb8, in parts) or a foxglove.CompressedImage (png, jpeg)."""
     if codec == "raw":
         return encode_raw_image(frame, "rgb8", t_ns)
     else:
@@ -173,14 +174,14 @@ class EpisodeWriter:
 
     # ----- low level -----
     def _put(self, topic: str, msg, t_ns: int, message_class=None) -> None:
-        """Write a protobuf message (or its serialized bytes, with `message_class`)."""
+        """Write a protobuf message (or its serialized bytes or their parts, with `message_class`)."""
         channel = self._channels.get(topic)
         if channel is None:
             cls = message_class or type(msg)
             schema = self._w.register_schema(cls.DESCRIPTOR.full_name, "protobuf", schema_data(cls))
             channel = self._w.register_channel(topic, "protobuf", schema)
             self._channels[topic] = channel
-        data = msg if isinstance(msg, bytes) else msg.SerializeToString()
+        data = msg if isinstance(msg, (bytes, tuple)) else msg.SerializeToString()
         self._w.add_message(channel, t_ns, data, t_ns, self.t)
 
     def _write_start(self, t_ns: int, seed: int) -> None:
