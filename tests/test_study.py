@@ -128,3 +128,20 @@ def test_parallel_runs_train_what_serial_runs_train(tmp_path):
         a = torch.load(Path(cfg.out) / "checkpoints" / "latest.pt", weights_only=False)["agent"]
         b = torch.load(Path(alone.out) / "checkpoints" / "latest.pt", weights_only=False)["agent"]
         assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_studys_run_files_are_committed_and_its_checkpoints_not():
+    """The study directory is committed without checkpoints: git must not ignore its run files
+    (a `runs/` pattern once matched `results/*/runs/` too, and the run directories were lost)."""
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[1]
+    if not (repo / ".git").exists():
+        pytest.skip("not a git checkout")
+    run = "results/study-easy4/runs/sparse/seed0"
+
+    def ignored(path: str) -> bool:
+        return subprocess.run(["git", "check-ignore", "-q", path], cwd=repo).returncode == 0
+
+    assert not ignored(f"{run}/metrics.parquet") and not ignored(f"{run}/done.json")
+    assert ignored(f"{run}/checkpoints/latest.pt") and ignored("runs/anything")
