@@ -17,6 +17,7 @@ episode in flight; the reader recovers the rest.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import math
@@ -150,11 +151,10 @@ class EpisodeWriter:
 
     def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
                  policy: str, options: RecorderOptions, seed: int = 0) -> None:
-        _check_records(start, first)
         self.directory, self.record_id, self.options, self.start = directory, record_id, options, start
         self.policy = policy
         self.action_names = start.config.action_names
-        self.final = directory / f"{record_id}.mcap"
+        self.final = directory / episode_file_name(record_id)
         self.part = directory / f".{record_id}.mcap.part"
         self._file = open(self.part, "wb", buffering=0)
         self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression])  # chunks cut by flush()
@@ -307,9 +307,6 @@ class EpisodeWriter:
         os.replace(self.part, self.final)
         self.bytes = self._w.bytes_written
 
-    def wait(self) -> None:
-        """Until the file is written (it is, when step() returned True, in this thread)."""
-
     def abort(self) -> None:
         """Leave the file as a truncated `.part` (what a crash would leave), flushed."""
         try:
@@ -319,8 +316,7 @@ class EpisodeWriter:
             pass
 
     def index_row(self) -> dict:
-        return index_row(self.record_id, self.final.name, self.start, self.policy, self._end, self._last,
-                         self.bytes)
+        return index_row(self.record_id, self.start, self.policy, self._end, self._last, self.bytes)
 
 
 def _fill_bytes(writing: list) -> None:
@@ -334,8 +330,12 @@ def _check_records(start, first) -> None:
                           "info['record'])")
 
 
-def index_row(record_id: str, file_name: str, start: EpisodeStart, policy: str, end: EpisodeEnd,
-              last: StepRecord, n_bytes: int | None = None) -> dict:
+def episode_file_name(record_id: str) -> str:
+    return f"{record_id}.mcap"
+
+
+def index_row(record_id: str, start: EpisodeStart, policy: str, end: EpisodeEnd, last: StepRecord,
+              n_bytes: int | None = None) -> dict:
     """A finished episode's index row, from its start, its end and its last step's record (the
     values its summary message holds); `bytes` None until the file is written."""
     ep = start.episode
@@ -344,7 +344,7 @@ def index_row(record_id: str, file_name: str, start: EpisodeStart, policy: str, 
             "steps": int(end.episode_length), "success": bool(end.success), "spl": float(end.spl),
             "path_length": float(last.path_length), "shortest_path_length": ep.shortest_path_length,
             "return_total": float(end.return_total), "ended_by": end.ended_by, "status": "complete",
-            "file": f"episodes/{file_name}", "bytes": n_bytes}
+            "file": f"episodes/{episode_file_name(record_id)}", "bytes": n_bytes}
 
 
 class RecordingWriter:
@@ -382,16 +382,14 @@ class RecordingWriter:
         seq = self._seq if seq is None else seq
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
+        _check_records(start, first)
         if self._thread is None and self.options.writer == "thread":
             self._thread = WriterThread()
         if self._thread is None:
             return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed)
-        _check_records(start, first)
-        obs = owned(obs)
-        return BackgroundEpisode(
-            self._thread, record_id, lambda: EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options,
-                                                seed),
-            lambda end, last: index_row(record_id, f"{record_id}.mcap", start, policy, end, last))
+        make = functools.partial(EpisodeWriter, self.episodes_dir, record_id, start, owned(obs), first, policy,
+                                 self.options, seed)
+        return BackgroundEpisode(self._thread, record_id, make, functools.partial(index_row, record_id, start, policy))
 
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""

@@ -96,11 +96,6 @@ class BackgroundEpisode:
     def bytes(self) -> int | None:
         return None if self._writer is None else self._writer.bytes
 
-    def wait(self) -> None:
-        self._thread.join()
-        if self._writer is not None:
-            self._writer.wait()
-
     def abort(self) -> None:
         try:
             self._thread.submit(lambda: self._writer.abort())
