@@ -10,7 +10,10 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
   median over `--rounds` interleaved rounds (this VM's speed moves by a third between runs);
 - reading back: steps/s decoded (frames and scalars) by the project's reader and by Minari;
 - size and cost per step of the frame codecs and chunk compressions (raw/none, raw/zstd, raw/lz4,
-  png, jpeg), for choosing the default.
+  png, jpeg), for choosing the default;
+- the writer's own work per step at 224x224 (raw frames, inline, on steps collected in memory
+  first, so no env runs in the timing): what a writer off the stepping thread must fit beside the
+  env's step on the second core.
 Prints, never asserts. Target: overhead under 10% at 224x224 raw in both regimes.
 """
 
@@ -24,6 +27,8 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
+
+import numpy as np
 
 from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy, RandomPolicy
@@ -125,6 +130,56 @@ def codecs(tmp: Path) -> None:
     env.close()
 
 
+def collect(env, n: int, policy: str) -> list:
+    """`n` episodes' resets and steps as the writer takes them, frames copied."""
+    episodes = []
+    for k in range(n):
+        pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
+        obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+        ep = [(info["episode_start"], {k: np.array(v) for k, v in obs.items()}, info["record"])]
+        done = False
+        while not done:
+            a = pi(env)
+            obs, _, term, trunc, info = env.step(a)
+            ep.append((a, {k: np.array(v) for k, v in obs.items()}, info["record"], info.get("episode_end")))
+            done = term or trunc
+        episodes.append(ep)
+    return episodes
+
+
+def replay(writer: RecordingWriter, episodes: list, policy: str) -> None:
+    for k, ep in enumerate(episodes):
+        start, obs, first = ep[0]
+        e = writer.begin(start, obs, first, policy=policy, seq=k)
+        for a, obs, rec, end in ep[1:]:
+            e.step(a, obs, rec, end)
+        writer.finished(e)
+    writer.close()
+
+
+def writer_work(n_long: int, n_short: int, rounds: int, tmp: Path) -> None:
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=224, height=224,
+                   order="sequential")
+    for policy, n in (("expert", n_long), ("random", n_short)):
+        episodes = collect(env, n, policy)
+        steps = sum(len(e) - 1 for e in episodes)
+        t0 = time.perf_counter()
+        loop(env, n, policy)
+        bare = (time.perf_counter() - t0) / steps
+        line = []
+        for compression in ("zstd", "lz4", "none"):
+            replay(RecordingWriter(tmp / f"w{policy}{compression}", RecorderOptions("raw", compression=compression,
+                                                                                 writer="inline")),
+                   episodes[:2], policy)  # warm-up: imports, the compressors' first tables
+            t = [timed(lambda: replay(RecordingWriter(tmp / f"w{policy}{compression}{r}",
+                                                      RecorderOptions("raw", compression=compression, writer="inline")),
+                                      episodes, policy)) for r in range(rounds)]
+            line.append(f"{compression} {statistics.median(t) / steps * 1e6:.0f}")
+        print(f"  {policy:<6} ({steps / n:.0f} steps per episode): writer work {', '.join(line)} us/step; "
+              f"the env's step {bare * 1e6:.0f} us")
+    env.close()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=3)
@@ -140,6 +195,8 @@ def main() -> None:
             regime(size, "random", args.short, args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")
         codecs(tmp)
+        print("the writer's own work at 224x224, raw frames (median of rounds):")
+        writer_work(args.long, args.short, args.rounds, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
