@@ -61,10 +61,24 @@ def _describe(tp) -> str:
     if origin in (typing.Union, types.UnionType):
         return " or ".join("null" if a is type(None) else _describe(a) for a in typing.get_args(tp))
     if origin is tuple:
-        return "a list of strings"
+        plural = {str: "strings", int: "whole numbers", float: "finite numbers", bool: "trues or falses"}
+        item, fixed = _tuple_items(tp)
+        if fixed is None:
+            return f"a list of {plural.get(item, str(item))}"
+        if len(set(fixed)) == 1:
+            return f"a list of {len(fixed)} {plural.get(fixed[0], str(fixed[0]))}"
+        return f"a list of {len(fixed)}: " + ", ".join(_describe(a) for a in fixed)
     if is_dataclass(tp):
         return f"a mapping of {tp.__name__} keys"
     return str(tp)
+
+
+def _tuple_items(tp) -> tuple:
+    """(the item type, None) for tuple[X, ...]; (None, the item types) for a fixed-length tuple."""
+    args = typing.get_args(tp)
+    if len(args) == 2 and args[1] is Ellipsis:
+        return args[0], None
+    return None, args
 
 
 def _convert(tp, value, key: str, base=None):
@@ -114,8 +128,12 @@ def _convert(tp, value, key: str, base=None):
         if isinstance(value, str):
             return value
     elif origin is tuple:
-        if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
-            return tuple(value)
+        item, fixed = _tuple_items(tp)
+        if isinstance(value, (list, tuple)) and (fixed is None or len(fixed) == len(value)):
+            try:
+                return tuple(_convert(item if fixed is None else fixed[i], v, key) for i, v in enumerate(value))
+            except ConfigError:
+                pass
     else:
         raise TypeError(f"config field {key} has a type the loader does not handle: {tp}")
     raise ConfigError(key, f"takes {_describe(tp)}, got {value!r}")

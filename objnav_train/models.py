@@ -8,9 +8,10 @@
   the goal tensor and 1x1-convolved to 32x7x7; both concatenated, 1x1 conv to 32x7x7 -> GRU.
 - `cnn`: a small trainable CNN for CPU-sized runs, any frame size, to 32x7x7 -> the same goal
   tiling, a GRU and heads. Its encoder (`cnn_encoder`) is `cpu` (8x8 stride 4, 4x4 stride 2, 2x2:
-  3 -> 16 -> 16 -> 32 channels, 7x7 at 64x64; a third of `small`'s cost) or `small` (the first
-  wave's 5x5, 3x3, 3x3 stride-2 convs, 3 -> 16 -> 32 -> 32, pooled to 7x7), and its GRU is
-  CNN_HIDDEN wide unless set; both chosen by measurement (`bench/train_speed.py`, README).
+  3 -> 16 -> 16 -> 32 channels by default (`cnn_widths`), 7x7 at 64x64; a third of `small`'s cost) or `small` (the first
+  wave's 5x5, 3x3, 3x3 stride-2 convs, 3 -> 16 -> 32 -> 32, pooled to 7x7), its goal merge gives
+  `cnn_channels` x 7 x 7 (32 by default) and its GRU is CNN_HIDDEN wide unless set; measured by
+  `bench/agent_sizes.py` and `bench/train_speed.py` (README).
 Value heads: one, or two (extrinsic, intrinsic) for the RND-style schemes.
 """
 
@@ -42,6 +43,8 @@ class ModelConfig:
     name: str = "cnn"  # rgb-resnet18 | rgbd-resnet18 | cnn
     hidden: int = 512  # GRU width (the study's; `model: cnn` in a config takes CNN_HIDDEN)
     cnn_encoder: str = "cpu"  # cnn only: cpu | small
+    cnn_widths: tuple[int, int, int] = (16, 16, 32)  # cnn `cpu` encoder: its three convs' output channels
+    cnn_channels: int = 32  # cnn: channels of the C x 7 x 7 tensor the GRU reads (the study's agents: 32)
     goal_dim: int = 32
     encoder_weights: str = "imagenet"  # "imagenet" (local torch cache), a file path, or "random"
     initial_stop_prob: float = 0.0  # Stop's probability at initialisation (the last action); 0: uniform
@@ -59,6 +62,9 @@ class ModelConfig:
               f"must be one of {', '.join(CNN_ENCODERS)}, got {self.cnn_encoder!r}")
         check(1 <= self.hidden <= 8192, "hidden", f"must be from 1 to 8192, got {self.hidden!r}")
         check(1 <= self.goal_dim <= 1024, "goal_dim", f"must be from 1 to 1024, got {self.goal_dim!r}")
+        check(len(self.cnn_widths) == 3 and all(isinstance(w, int) and 1 <= w <= 1024 for w in self.cnn_widths),
+              "cnn_widths", f"must be three channel counts from 1 to 1024, got {self.cnn_widths!r}")
+        check(1 <= self.cnn_channels <= 1024, "cnn_channels", f"must be from 1 to 1024, got {self.cnn_channels!r}")
         check(0.0 <= self.initial_stop_prob < 1.0, "initial_stop_prob",
               f"must be in [0, 1), got {self.initial_stop_prob!r}")
 
@@ -107,11 +113,13 @@ def model_config(name: str = "cnn", **given) -> ModelConfig:
 class CPUCNN(nn.Module):
     """The cnn's CPU-sized encoder: a strided stem as Nature-CNN's, any frame size -> 32x7x7."""
 
-    def __init__(self) -> None:
+    def __init__(self, widths: tuple[int, int, int] = (16, 16, 32)) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(3, 16, 8, stride=4, padding=2), nn.ReLU(),
-                                 nn.Conv2d(16, 16, 4, stride=2, padding=1), nn.ReLU(),
-                                 nn.Conv2d(16, 32, 2), nn.ReLU())
+        a, b, c = widths
+        self.out_channels = c
+        self.net = nn.Sequential(nn.Conv2d(3, a, 8, stride=4, padding=2), nn.ReLU(),
+                                 nn.Conv2d(a, b, 4, stride=2, padding=1), nn.ReLU(),
+                                 nn.Conv2d(b, c, 2), nn.ReLU())
         self.pool = nn.AdaptiveAvgPool2d(7)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -121,6 +129,8 @@ class CPUCNN(nn.Module):
 
 class SmallCNN(nn.Module):
     """Trainable CNN encoder for CPU-sized runs: any frame size -> 32x7x7."""
+
+    out_channels = 32
 
     def __init__(self) -> None:
         super().__init__()
@@ -141,7 +151,7 @@ class ObjectNavAgent(nn.Module):
         self.cfg, self.n_actions, self.value_heads = cfg, n_actions, value_heads
         self.goal = nn.Embedding(N_GOALS, cfg.goal_dim)
         if cfg.name == "cnn":
-            self.encoder = CPUCNN() if cfg.cnn_encoder == "cpu" else SmallCNN()
+            self.encoder = CPUCNN(tuple(cfg.cnn_widths)) if cfg.cnn_encoder == "cpu" else SmallCNN()
             self.encoder.requires_grad_(not cfg.freeze_encoder)
             self.rgb_compress = nn.Identity()
         else:
@@ -154,9 +164,13 @@ class ObjectNavAgent(nn.Module):
             self.rgb_goal = nn.Sequential(nn.Conv2d(32 + cfg.goal_dim, 32, 1), nn.ReLU())
             self.depth_goal = nn.Sequential(nn.Conv2d(32 + cfg.goal_dim, 32, 1), nn.ReLU())
             self.merge = nn.Sequential(nn.Conv2d(64, 32, 1), nn.ReLU())
+        elif cfg.name == "cnn":
+            self.merge = nn.Sequential(nn.Conv2d(self.encoder.out_channels + cfg.goal_dim, cfg.cnn_channels, 1),
+                                       nn.ReLU())
         else:
             self.merge = nn.Sequential(nn.Conv2d(32 + cfg.goal_dim, 32, 1), nn.ReLU())
-        self.gru = nn.GRU(32 * 7 * 7, cfg.hidden)
+        channels = cfg.cnn_channels if cfg.name == "cnn" else 32
+        self.gru = nn.GRU(channels * 7 * 7, cfg.hidden)
         self.policy = nn.Linear(cfg.hidden, n_actions)
         self.value = nn.Linear(cfg.hidden, value_heads)
         nn.init.orthogonal_(self.policy.weight, 0.01)
@@ -178,7 +192,7 @@ class ObjectNavAgent(nn.Module):
         return x
 
     def features(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
-        """The encoder's output (B, 512, 7, 7) for ResNet models, (B, 32, 7, 7) for the CNN."""
+        """The encoder's output (B, 512, 7, 7) for ResNet models, (B, cnn_widths[2], 7, 7) for the CNN."""
         if self.cfg.name == "cnn":  # a frozen cnn builds no graph either: its parameters need no grad
             return self.encoder(self._images(rgb))
         with torch.no_grad():
@@ -194,7 +208,7 @@ class ObjectNavAgent(nn.Module):
             return self.encoder((d - self.mean) / self.std)
 
     def embed(self, obs: dict, feats: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, 1568): the flattened 32x7x7 tensor the GRU reads.
+        """(B, C*49): the flattened C x 7 x 7 tensor the GRU reads (C = 32, or the cnn's `cnn_channels`).
 
         `obs` holds frames (`rgb`, `depth`) or the frozen encoder's stored outputs (`rgb_features`,
         `depth_features`, from `objnav-data features`), which skip the encoder.

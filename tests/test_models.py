@@ -111,3 +111,32 @@ def test_initial_stop_probability(n_actions):
     assert torch.allclose(probs[..., :-1], torch.full((3, 2, n_actions - 1), 0.95 / (n_actions - 1)), atol=0.02)
     with pytest.raises(ObjnavError, match="initial_stop_prob"):
         make_agent(ModelConfig(name="cnn", initial_stop_prob=1.0))
+
+
+def test_cnn_sizes_are_configurable_and_default_to_the_study_agent(tmp_path):
+    """`cnn_widths` and `cnn_channels` size the cnn (from YAML as lists); the defaults build the agent
+    the committed checkpoints hold, and a config without the keys loads as that agent."""
+    from objnav_data.typed_config import ConfigError, from_dict, to_dict
+    from objnav_train.models import agent_from_meta, agent_meta, model_config
+
+    default = make_agent(model_config("cnn"), n_actions=4)
+    shapes = {k: tuple(v.shape) for k, v in default.state_dict().items()}
+    assert shapes["encoder.net.0.weight"] == (16, 3, 8, 8) and shapes["gru.weight_ih_l0"] == (3 * 128, 32 * 49)
+    old_meta = agent_meta(default)
+    for key in ("cnn_widths", "cnn_channels"):  # a checkpoint written before these keys existed
+        del old_meta["config"][key]
+    assert {k: tuple(v.shape) for k, v in agent_from_meta(old_meta).state_dict().items()} == shapes
+
+    cfg = from_dict(ModelConfig, {"name": "cnn", "cnn_widths": [8, 16, 24], "cnn_channels": 16})
+    small = make_agent(cfg, n_actions=4)
+    assert small.state_dict()["encoder.net.0.weight"].shape == (8, 3, 8, 8)
+    assert small.state_dict()["gru.weight_ih_l0"].shape == (3 * 128, 16 * 49)
+    assert sum(p.numel() for p in small.parameters()) < sum(p.numel() for p in default.parameters())
+    logits, values, h = small(obs(3, 2, 64), small.initial_hidden(2), torch.tensor([[1.0, 1.0], [0, 1], [0, 0]]))
+    assert logits.shape == (3, 2, 4) and values.shape == (3, 2, 1) and h.shape == (1, 2, 128)
+    assert small.features(obs(1, 2, 64)["rgb"][0]).shape == (2, 24, 7, 7)
+    assert from_dict(ModelConfig, to_dict(cfg)) == cfg
+    for bad, says in (([8, 16], "takes a list of 3 whole numbers"), ([8, 16, 0], "from 1 to 1024"),
+                      (["a", "b", "c"], "takes a list of 3 whole numbers")):
+        with pytest.raises(ConfigError, match=says):
+            from_dict(ModelConfig, {"name": "cnn", "cnn_widths": bad})
