@@ -206,7 +206,8 @@ def evaluate_run(run: Path, split: str, episodes: int | None) -> list[dict]:
 
 
 def random_baseline(base: TrainConfig, repeats: int) -> list[dict]:
-    """The uniform random policy over the task's whole val set, `repeats` passes with other seeds."""
+    """The uniform random policy over the whole val set of `base` (a run's seed draws the task's
+    procedural episodes, so each seed has its own), `repeats` passes with other seeds."""
     env = make_env(base.val_env("val"))
     rows = []
     try:
@@ -235,8 +236,11 @@ def _rate_range(bound: float) -> float:
     return float(np.clip(bound, 0.0, 1.0))
 
 
-def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
-    """`per_run[(scheme, seed)] = {"val": rows, "train": rows}` -> the study's tables."""
+def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa.Table]:
+    """`per_run[(scheme, seed)] = {"val": rows, "train": rows}` and the random policy's rows on each
+    seed's val set -> the study's tables. Each run is compared with the random policy on its own
+    seed's val set (`val_success_x_random_per_seed`, its minimum `val_success_x_random_min`)."""
+    random_success = {k: _mean(rows, "success") for k, rows in random_by_seed.items()}
     schemes = list(dict.fromkeys(s for s, _ in per_run))
     main, diff = [], []
     for s in schemes:
@@ -252,6 +256,10 @@ def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
                     lo, hi = _rate_range(lo), _rate_range(hi)
                 row.update({name: m, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
             row[f"val_{metric}_per_seed"] = json.dumps([round(v, 4) for v in val])
+        ratios = [_mean(v["val"], "success") / random_success[k] if random_success.get(k) else math.nan
+                  for (sc, k), v in per_run.items() if sc == s]
+        row["val_success_x_random_per_seed"] = json.dumps([round(x, 2) for x in ratios])
+        row["val_success_x_random_min"] = float(min(ratios)) if ratios else math.nan
         row["val_episodes"] = len(runs[0]["val"])
         main.append(row)
         for d in DIFFICULTIES:
@@ -262,8 +270,13 @@ def tables(per_run: dict, random_rows: list[dict]) -> dict[str, pa.Table]:
                 r.update({f"val_{metric}": m, f"val_{metric}_ci_low": lo, f"val_{metric}_ci_high": hi})
             r["episodes"] = sum(1 for e in runs[0]["val"] if e["difficulty"] == d)
             diff.append(r)
-    rnd = {"scheme": "random (uniform)", "seeds": 0, "val_episodes": len(random_rows),
-           "val_success": _mean(random_rows, "success"), "val_spl": _mean(random_rows, "spl")}
+    rnd = {"scheme": "random (uniform)", "seeds": len(random_by_seed),
+           "val_episodes": len(next(iter(random_by_seed.values()), []))}
+    for metric in ("success", "spl"):
+        values = [_mean(rows, metric) for rows in random_by_seed.values()]
+        m, lo, hi = mean_ci(values)
+        rnd.update({f"val_{metric}": m, f"val_{metric}_ci_low": _rate_range(lo), f"val_{metric}_ci_high": _rate_range(hi),
+                    f"val_{metric}_per_seed": json.dumps([round(v, 4) for v in values])})
     main.append({k: rnd.get(k) for k in main[0]} if main else rnd)
     # success against start distance: bins over the val starts, pooled over seeds
     starts = np.array([e["start_geodesic"] for v in per_run.values() for e in v["val"]], dtype=float)
@@ -354,7 +367,8 @@ def distance_figure(dist: pa.Table, random_success: float, out: Path) -> Path:
 
 
 def trajectories(base: TrainConfig, settings: StudySettings, best: dict[str, Path], out: Path) -> list[Path]:
-    """Each scheme's best agent on the same val episodes: recorded, drawn side by side, one .rrd."""
+    """Each scheme's best agent on the same val episodes (the first seed's: a seed draws the
+    procedural episodes too): recorded, drawn side by side, one .rrd."""
     import shutil
     import subprocess
     import sys
@@ -368,11 +382,11 @@ def trajectories(base: TrainConfig, settings: StudySettings, best: dict[str, Pat
     folder = out / "trajectories"
     shutil.rmtree(folder, ignore_errors=True)
     files = []
-    for scheme, run in best.items():
+    for scheme, run in best.items():  # every agent on the first seed's val episodes, whichever seed it is
         agent, cfg, _ = load_agent(agent_file(run))
         rec = folder / scheme
-        evaluate_agent(agent, cfg.val_env("val"), indices=picks, seed=cfg.seed + 777, record=str(rec),
-                       policy_name=scheme)
+        evaluate_agent(agent, replace(cfg.val_env("val"), seed=base.env.seed), indices=picks, seed=base.seed + 777,
+                       record=str(rec), policy_name=scheme)
         files += [str(rec / row["file"]) for row in Recording(rec).index.to_pylist()]
     png, rrd = out / "trajectories.png", out / "trajectories.rrd"
     # drawn by objnav-view itself (the viewer sits above the trainer: called, not imported)
@@ -411,15 +425,17 @@ def run_study(base: TrainConfig, settings: StudySettings, log=print, until_updat
             log(f"best {scheme} agent: {write_slim_agent(best[scheme], out)}")
     if not per_run:
         raise ObjnavError(f"{out}: no finished run to report yet; run the study without --report")
-    random_rows = random_baseline(base, settings.random_repeats)
-    t = tables(per_run, random_rows)
+    seeds = sorted({k for _, k in per_run})
+    random_by_seed = {k: random_baseline(run_config(base, settings, settings.schemes[0], k), settings.random_repeats)
+                      for k in seeds}
+    t = tables(per_run, random_by_seed)
     written = []
     for name, table in t.items():
         pacsv.write_csv(table, out / f"{name}.csv")
         written.append(out / f"{name}.csv")
     pq.write_table(t["table"], out / "table.parquet")
     written.append(learning_curves(settings, out))
-    written.append(distance_figure(t["by_distance"], _mean(random_rows, "success"), out))
+    written.append(distance_figure(t["by_distance"], t["table"].to_pylist()[-1]["val_success"], out))
     written += trajectories(base, settings, best, out)
     for path in written:
         log(f"wrote {path}")
@@ -446,9 +462,11 @@ def _cell(row: dict, key: str) -> str:
 
 
 def format_table(rows: list[dict]) -> str:
-    lines = [f"{'scheme':<26} {'seeds':>5}  {'val success (95% CI)':>26}  {'val SPL (95% CI)':>26}  {'gap':>7}"]
+    lines = [f"{'scheme':<26} {'seeds':>5}  {'val success (95% CI)':>26}  {'val SPL (95% CI)':>26}  {'gap':>7}"
+             f"  {'x random (min)':>14}"]
     for r in rows:
         gap = f"{r['gap_success']:+.3f}" if _known(r.get("gap_success")) else "-"
+        times = f"{r['val_success_x_random_min']:.2f}" if _known(r.get("val_success_x_random_min")) else "-"
         lines.append(f"{r['scheme']:<26} {r['seeds']:>5}  {_cell(r, 'val_success'):>26}  {_cell(r, 'val_spl'):>26}  "
-                     f"{gap:>7}")
+                     f"{gap:>7}  {times:>14}")
     return "\n".join(lines)

@@ -67,6 +67,29 @@ def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
         assert row["seeds"] == 2 and row["val_episodes"] == 4
         assert row["val_success_ci_low"] <= row["val_success"] <= row["val_success_ci_high"]
         assert row["gap_success"] == pytest.approx(row["train_success"] - row["val_success"])
+    # a seed draws the procedural episodes too: each run is set against the random policy on its seed's val set
+    import json
+
+    rnd = table[2]
+    assert rnd["seeds"] == 2 and len(json.loads(rnd["val_success_per_seed"])) == 2
+    for row in table[:2]:
+        ratios = [v / r if r else math.nan for v, r in zip(json.loads(row["val_success_per_seed"]),
+                                                           json.loads(rnd["val_success_per_seed"]))]
+        assert json.loads(row["val_success_x_random_per_seed"]) == pytest.approx([round(x, 2) for x in ratios],
+                                                                                  nan_ok=True)
+    # the trajectories show every scheme's best agent on the same val episodes, whichever seed is best
+    from objnav_data.recording.reader import Recording
+
+    shown = {s: Recording(out / "trajectories" / s).index.column("episode_id").to_pylist()
+             for s in ("sparse", "explore-till-seen-count")}
+    from objnav_data.env.objectnav_env import episode_set_for
+    from objnav_train.evaluate import spread_indices
+
+    first_seed = episode_set_for(run_config(base, settings, "sparse", 0).val_env("val")).episodes
+    other_seed = episode_set_for(run_config(base, settings, "sparse", 1).val_env("val")).episodes
+    assert [e.id for e in first_seed] != [e.id for e in other_seed]  # the seeds' val sets differ
+    picks = [first_seed[i].id for i in spread_indices(len(first_seed), 2)]
+    assert shown["sparse"] == shown["explore-till-seen-count"] == picks
     assert len(pacsv.read_csv(out / "by_difficulty.csv").to_pylist()) == 2 * 3
     assert pacsv.read_csv(out / "by_distance.csv").num_rows >= 2
     for name in ("learning_curves.png", "success_vs_distance.png", "trajectories.png", "trajectories.rrd"):
@@ -85,8 +108,6 @@ def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
 
     run = Path(run_config(base, settings, "explore-till-seen-count", 1).out)
     assert train_main(["eval", str(run), "--out", str(tmp_path / "eval")]) == 0
-    import json
-
     import pyarrow.parquet as pq
 
     per_seed = json.loads(table[1]["val_success_per_seed"])
