@@ -136,12 +136,12 @@ def collect(env, n: int, policy: str) -> list:
     for k in range(n):
         pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
         obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
-        ep = [(info["episode_start"], {k: np.array(v) for k, v in obs.items()}, info["record"])]
+        ep = [(info["episode_start"], {key: np.array(v) for key, v in obs.items()}, info["record"])]
         done = False
         while not done:
             a = pi(env)
             obs, _, term, trunc, info = env.step(a)
-            ep.append((a, {k: np.array(v) for k, v in obs.items()}, info["record"], info.get("episode_end")))
+            ep.append((a, {key: np.array(v) for key, v in obs.items()}, info["record"], info.get("episode_end")))
             done = term or trunc
         episodes.append(ep)
     return episodes

@@ -151,7 +151,7 @@ class ObjectNavAgent(nn.Module):
         self.cfg, self.n_actions, self.value_heads = cfg, n_actions, value_heads
         self.goal = nn.Embedding(N_GOALS, cfg.goal_dim)
         if cfg.name == "cnn":
-            self.encoder = CPUCNN(tuple(cfg.cnn_widths)) if cfg.cnn_encoder == "cpu" else SmallCNN()
+            self.encoder = CPUCNN(cfg.cnn_widths) if cfg.cnn_encoder == "cpu" else SmallCNN()
             self.encoder.requires_grad_(not cfg.freeze_encoder)
             self.rgb_compress = nn.Identity()
         else:
