@@ -77,7 +77,9 @@ class Learner:
                 cols = envs.view(1, -1).expand(seq, -1)
                 obs = {k: v[steps, cols] for k, v in b.obs.items()}
                 h0 = b.hidden[starts // seq, envs].unsqueeze(0)  # the state each sequence starts from
-                logits, values, _ = agent(obs, h0, b.starts[steps, cols] * (steps > starts.view(1, -1)).float())
+                # the encoder once for both the agent and the RND predictor (which reads it detached)
+                feats = agent.features(obs["rgb"].reshape(-1, *obs["rgb"].shape[2:])) if self.rnd is not None else None
+                logits, values, _ = agent(obs, h0, b.starts[steps, cols] * (steps > starts.view(1, -1)).float(), feats)
                 dist = Categorical(logits=logits)
                 a = adv[steps, cols]
                 m = b.mask[steps, cols] if b.mask is not None else None
@@ -91,8 +93,7 @@ class Learner:
                                  b.values[steps, cols], returns[steps, cols], dist.entropy(), cfg, m)
                 loss = cfg.value_coef * out["value"] if warmup else out["total"]
                 if self.rnd is not None:  # the predictor learns the target on this minibatch's frames
-                    rgb = obs["rgb"].reshape(-1, *obs["rgb"].shape[2:])
-                    out["rnd"] = self.rnd.error(agent.features(rgb)).mean()
+                    out["rnd"] = self.rnd.error(feats).mean()
                     loss = loss + out["rnd"]
                 grad_norm = self._step(loss, params)
                 for k, v in out.items():

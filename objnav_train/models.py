@@ -226,15 +226,16 @@ class ObjectNavAgent(nn.Module):
             x = torch.cat([f, goal], 1)
         return self.merge(x).flatten(1)
 
-    def forward(self, obs: dict, hidden: torch.Tensor, starts: torch.Tensor):
-        """obs tensors shaped (T, N, ...), starts (T, N) 1.0 where an episode begins.
+    def forward(self, obs: dict, hidden: torch.Tensor, starts: torch.Tensor, feats: torch.Tensor | None = None):
+        """obs tensors shaped (T, N, ...), starts (T, N) 1.0 where an episode begins; `feats`, the
+        encoder's output for the T*N frames when the caller has it already (the RND loss needs it too).
 
         Returns logits (T, N, A), values (T, N, heads), the last hidden state. The hidden state is
         zeroed at every episode start, step by step, so a sequence may span episodes.
         """
         t, n = starts.shape
         flat = {k: v.reshape(t * n, *v.shape[2:]) for k, v in obs.items()}
-        x = self.embed(flat).view(t, n, -1)
+        x = self.embed(flat, feats).view(t, n, -1)
         hidden = hidden * (1.0 - starts[0]).view(1, n, 1)
         if t == 1 or not bool(starts[1:].any()):
             h, hidden = self.gru(x, hidden)
