@@ -82,6 +82,10 @@ def test_batch_infos_masks_and_types():
     assert out["a"].tolist() == [1, 0, 3] and out["_a"].tolist() == [True, False, True]
     assert out["b"]["c"].dtype == float and out["b"]["_c"].tolist() == [True, False, False]
     assert out["d"].dtype == object and out["d"][2] == "x" and out["_d"].tolist() == [False, False, True]
+    mixed = batch_infos([{"p": (1.0, 2.0, 3.0), "n": 1, "f": True}, {"p": (4.0, 5.0, 6.0), "n": 2.0, "f": False}])
+    assert mixed["p"].shape == (2,) and mixed["p"][1] == (4.0, 5.0, 6.0)  # a tuple is one object, not a row
+    assert mixed["n"].dtype == object and mixed["n"].tolist() == [1, 2.0]  # an int and a float: as they are
+    assert mixed["f"].dtype == bool and mixed["f"].tolist() == [True, False]
 
 
 def test_resume_on_the_in_process_path_is_exact(tmp_path):

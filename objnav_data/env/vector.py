@@ -21,6 +21,7 @@ env steps/s, faster in 5 rounds of 6 and level in one.
 from __future__ import annotations
 
 from dataclasses import replace
+from itertools import chain, repeat
 
 import gymnasium as gym
 import numpy as np
@@ -30,19 +31,16 @@ from objnav_data.env.config import EnvConfig
 from objnav_data.env.objectnav_env import EnvFactory, ObjectNavEnv, episode_set_for, make_env
 
 MODES = ("in_process", "processes")
+_NUMBERS = (bool, int, float)
 
 
 def batch_infos(infos: list[dict | None]) -> dict:
     """Per-env info dicts (None: no info for that env) as gymnasium's vector info: per key an
     array over envs (numbers as numbers, anything else as objects) and a `_key` mask. A key every
-    env has (most of them, every step) takes one pass over the envs."""
+    env has (most of them, every step) takes one pass over the envs; the type checks run in C."""
     n = len(infos)
-    keys: dict[str, None] = {}
-    for info in infos:
-        if info:
-            keys.update(dict.fromkeys(info))
     out: dict = {}
-    for key in keys:
+    for key in dict.fromkeys(chain.from_iterable(filter(None, infos))):  # every key, in first-seen order
         try:
             values = [info[key] for info in infos]
             mask, given = np.ones(n, bool), values
@@ -50,21 +48,18 @@ def batch_infos(infos: list[dict | None]) -> dict:
             mask = np.array([bool(info) and key in info for info in infos])
             values = [info.get(key) if info else None for info in infos]
             given = [v for v, m in zip(values, mask) if m]
-        kind = type(given[0])
-        if all(isinstance(v, dict) for v in given):
+        kinds = set(map(type, given))
+        if all(map(isinstance, given, repeat(dict))):
             out[key] = batch_infos([v if m else None for v, m in zip(values, mask)])
-        elif kind in (bool, int, float) and all(type(v) is kind for v in given):
+        elif len(kinds) == 1 and (kind := kinds.pop()) in _NUMBERS:
             if len(given) == n:
-                arr = np.array(given, dtype=kind)
+                out[key] = np.array(given, dtype=kind)
             else:
                 arr = np.zeros(n, dtype=kind)
                 arr[mask] = given
-            out[key] = arr
-        else:
-            arr = np.empty(n, dtype=object)
-            for i in np.flatnonzero(mask):
-                arr[i] = values[i]
-            out[key] = arr
+                out[key] = arr
+        else:  # objects as they are (a tuple stays one element); None where an env has none
+            out[key] = np.fromiter(values, dtype=object, count=n)
         out[f"_{key}"] = mask
     return out
 
