@@ -146,6 +146,19 @@ def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str, t_ns: int
     return grid, image
 
 
+@functools.lru_cache(maxsize=16)
+def _cached_config_json(cfg) -> str:
+    return json.dumps(config_dict(cfg))
+
+
+def _config_json(cfg) -> str:
+    """The env config as every episode header carries it: made once per config (70 us a header)."""
+    try:
+        return _cached_config_json(cfg)
+    except TypeError:  # a config holding a list (built in code, not loaded): not hashable
+        return json.dumps(config_dict(cfg))
+
+
 class EpisodeWriter:
     """One episode's MCAP file; `step()` after every env step, done when it returns True."""
 
@@ -196,7 +209,7 @@ class EpisodeWriter:
             image_codec=self.options.image_codec, grid_origin_x=s.grid.origin[0], grid_origin_z=s.grid.origin[1],
             cell_size=s.grid.cell, grid_rows=s.grid.shape[0], grid_cols=s.grid.shape[1],
             reachable_cells=self._cells.tolist(), n_grid=s.grid.n_grid,
-            env_config_json=json.dumps(config_dict(cfg)), depth=bool(cfg.depth), seed=seed)
+            env_config_json=_config_json(cfg), depth=bool(cfg.depth), seed=seed)
         m.start_position.x, m.start_position.y, m.start_position.z = ep.initial_position
         for p in ep.shortest_path or ():
             m.shortest_path.add(x=p[0], y=p[1], z=p[2])
