@@ -338,6 +338,60 @@ def test_the_writer_thread_writes_the_periodic_index_itself(tmp_path):
     assert data_main(["verify", str(tmp_path / "r")]) == 0
 
 
+def _index_row(k: int, **values) -> dict:
+    row = {"record_id": f"{k:06d}_ep", "episode_id": f"ep{k}", "scene": "Procedural_Train0", "target": "Mug",
+           "split": "train", "difficulty": ("easy", "medium", "hard", None)[k % 4], "policy": "ppo",
+           "backend": "embedded", "steps": 3 + k % 5, "success": k % 3 == 0, "spl": 0.5, "path_length": 0.25 * k,
+           "shortest_path_length": None if k % 7 == 0 else 1.0, "return_total": -0.01 * k, "ended_by": "stop",
+           "status": "complete", "file": f"episodes/{k:06d}_ep.mcap", "bytes": 1000 + k}
+    return {**row, **values}
+
+
+def test_the_index_rewritten_in_parts_equals_the_index_written_at_once(tmp_path):
+    from objnav_data.recording.schema import IndexFile, write_index
+
+    rows = [_index_row(k) for k in (5, 3, 9, 0, 7, 1, 8, 2, 6, 4)]  # out of order: the index sorts them
+    (tmp_path / "once").mkdir()
+    (tmp_path / "parts").mkdir()
+    once = pq.read_table(write_index(tmp_path / "once", rows))
+    index = IndexFile(tmp_path / "parts")
+    for n in (3, 3, 7, 10, 10):  # growing, once unchanged
+        index.write(rows[:n])
+    parts = pq.read_table(tmp_path / "parts" / "index.parquet")
+    drop = ["recording_id", "episode_uid"]  # each directory has its own recording id
+    assert parts.drop(drop).equals(once.drop(drop)) and parts.num_rows == 10
+    assert parts.column("record_id").to_pylist() == sorted(r["record_id"] for r in rows)
+    index.write(rows[:2])  # fewer rows than before: not the same rows, so written from scratch
+    assert pq.read_table(tmp_path / "parts" / "index.parquet").column("record_id").to_pylist() == \
+        sorted(r["record_id"] for r in rows[:2])
+
+
+def test_the_periodic_index_is_rewritten_every_n_episodes_then_every_tenth_more(tmp_path, monkeypatch):
+    """A long recording's periodic index costs O(1) an episode: after 10 x index_every episodes it is
+    rewritten when the episodes have grown by a tenth (it was every index_every: quadratic)."""
+    from objnav_data.recording import schema
+    from objnav_data.recording.writer import RecorderOptions, RecordingWriter
+
+    written = []
+    real = schema.IndexFile.write
+    monkeypatch.setattr(schema.IndexFile, "write", lambda self, rows: (written.append(len(rows)), real(self, rows))[1])
+
+    class Finished:  # what RecordingWriter.finished reads of an episode
+        def __init__(self, k):
+            self.k, self.bytes = k, 1000 + k
+
+        def index_row(self):
+            return _index_row(self.k, bytes=None)
+
+    w = RecordingWriter(tmp_path / "r", RecorderOptions(writer="inline"), index_every=10)
+    for k in range(250):
+        w.finished(Finished(k))
+    w.close()
+    assert written == [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 121, 133, 146, 160, 176, 193, 212, 233, 250]
+    index = pq.read_table(tmp_path / "r" / "index.parquet")
+    assert index.num_rows == 250 and index.column("bytes").to_pylist() == [1000 + k for k in range(250)]
+
+
 @pytest.mark.parametrize("writer", ["thread"])
 def test_the_writer_thread_writes_what_inline_writes(tmp_path, writer):
     inline = record(tmp_path / "inline", "zstd", writer="inline")

@@ -179,13 +179,35 @@ def index_table(rows: list[dict], recording_id: str) -> pa.Table:
     return pa.table(columns, schema=INDEX_SCHEMA)
 
 
+class IndexFile:
+    """A recording's `index.parquet`, rewritten as its episodes finish. Rows are given whole each
+    time (the ones written before first, unchanged) and each is turned into Arrow once, so a rewrite
+    costs Arrow's concatenation, sort and encoding, not Python over every row so far (which made the
+    periodic index of a long recording quadratic in its episodes)."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = Path(directory)
+        self._parts: list[pa.Table] = []
+        self._converted = 0  # rows already in _parts
+
+    def write(self, rows: list[dict]) -> Path:
+        """`index.parquet` of `rows`, replaced atomically."""
+        if len(rows) < self._converted:  # not the rows given before: start again
+            self._parts, self._converted = [], 0
+        if len(rows) > self._converted or not self._parts:
+            self._parts.append(index_table(rows[self._converted:], recording_id_of(self.directory)))
+            self._converted = len(rows)
+        table = self._parts[0] if len(self._parts) == 1 else pa.concat_tables(self._parts).sort_by("record_id")
+        path = self.directory / "index.parquet"
+        tmp = path.with_name(".index.parquet.tmp")
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+        return path
+
+
 def write_index(directory: Path, rows: list[dict]) -> Path:
     """`index.parquet` in the recording directory, replaced atomically."""
-    path = Path(directory) / "index.parquet"
-    tmp = path.with_name(".index.parquet.tmp")
-    pq.write_table(index_table(rows, recording_id_of(directory)), tmp)
-    os.replace(tmp, path)
-    return path
+    return IndexFile(directory).write(rows)
 
 
 # ----- schemas an episode file's channels use -----

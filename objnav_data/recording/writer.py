@@ -41,7 +41,7 @@ from objnav_data.errors import ObjnavError
 from objnav_data.recording import schema as rs
 from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
-from objnav_data.recording.schema import BREAKDOWN_FIELDS, recording_id_of, schema_data, write_index
+from objnav_data.recording.schema import BREAKDOWN_FIELDS, IndexFile, recording_id_of, schema_data
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread, owned
 
 IMAGE_CODECS = ("raw", "png", "jpeg")
@@ -379,6 +379,8 @@ class RecordingWriter:
         self._lock = WriterLock(self.directory, "a recorder") if (meta is not None if lock is None else lock) else None
         self.options, self.prefix, self.index_every = options, prefix, index_every
         self.rows: list[dict] = []
+        self._index = IndexFile(self.directory)
+        self._indexed = 0  # rows in the last periodic index
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
         self._thread: WriterThread | None = None  # started by the first episode that wants it
         self._seq = 0
@@ -409,13 +411,15 @@ class RecordingWriter:
         row = episode.index_row()
         self.rows.append(row)
         self._writing.append((episode, row))
-        if self.index_every and len(self.rows) % self.index_every == 0:
+        # every index_every episodes, then every tenth more: a rewrite costs O(rows), so O(1) an episode
+        if self.index_every and len(self.rows) - self._indexed >= max(self.index_every, self._indexed // 10):
+            self._indexed = len(self.rows)
             if self._thread is None:
                 self.drain()
-                write_index(self.directory, self.rows)
+                self._index.write(self.rows)
             else:  # on the writer thread, after the episodes' files: the stepping thread does not wait
                 writing, self._writing, rows = self._writing, [], list(self.rows)
-                self._thread.submit(lambda: (_fill_bytes(writing), write_index(self.directory, rows)))
+                self._thread.submit(lambda: (_fill_bytes(writing), self._index.write(rows)))
         return row
 
     @property
@@ -437,7 +441,7 @@ class RecordingWriter:
     def close(self) -> Path:
         try:
             self.drain()
-            return write_index(self.directory, self.rows)
+            return self._index.write(self.rows)
         finally:
             self.shutdown()
 
