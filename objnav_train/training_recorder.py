@@ -46,5 +46,9 @@ class TrainingRecorder:
 
 def _own(obs: dict, i: int) -> dict:
     """Env i's observation, copied: an in-process vector env reuses its arrays at the next step,
-    and the writer keeps an observation until the step after it."""
-    return {k: np.array(v[i]) for k, v in obs.items()}
+    and the writer keeps an observation until the step after it. The copies are made read-only (no
+    one else holds them), so the writer thread keeps them as they are instead of copying again."""
+    out = {k: np.array(v[i]) for k, v in obs.items()}
+    for a in out.values():
+        a.flags.writeable = False
+    return out
