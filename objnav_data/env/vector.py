@@ -48,10 +48,9 @@ def batch_infos(infos: list[dict | None]) -> dict:
             mask = np.array([bool(info) and key in info for info in infos])
             values = [info.get(key) if info else None for info in infos]
             given = [v for v, m in zip(values, mask) if m]
-        kinds = set(map(type, given))
         if all(map(isinstance, given, repeat(dict))):
             out[key] = batch_infos([v if m else None for v, m in zip(values, mask)])
-        elif len(kinds) == 1 and (kind := kinds.pop()) in _NUMBERS:
+        elif len(kinds := set(map(type, given))) == 1 and (kind := kinds.pop()) in _NUMBERS:
             if len(given) == n:
                 out[key] = np.array(given, dtype=kind)
             else:

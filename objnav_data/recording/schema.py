@@ -187,20 +187,19 @@ class IndexFile:
 
     def __init__(self, directory: Path) -> None:
         self.directory = Path(directory)
-        self._parts: list[pa.Table] = []
-        self._converted = 0  # rows already in _parts
+        self._table: pa.Table | None = None  # the rows written so far, sorted by record id
 
     def write(self, rows: list[dict]) -> Path:
         """`index.parquet` of `rows`, replaced atomically."""
-        if len(rows) < self._converted:  # not the rows given before: start again
-            self._parts, self._converted = [], 0
-        if len(rows) > self._converted or not self._parts:
-            self._parts.append(index_table(rows[self._converted:], recording_id_of(self.directory)))
-            self._converted = len(rows)
-        table = self._parts[0] if len(self._parts) == 1 else pa.concat_tables(self._parts).sort_by("record_id")
+        done = 0 if self._table is None else self._table.num_rows
+        if len(rows) < done:  # not the rows given before: start again
+            self._table, done = None, 0
+        if self._table is None or len(rows) > done:
+            new = index_table(rows[done:], recording_id_of(self.directory))
+            self._table = new if self._table is None else pa.concat_tables([self._table, new]).sort_by("record_id")
         path = self.directory / "index.parquet"
         tmp = path.with_name(".index.parquet.tmp")
-        pq.write_table(table, tmp)
+        pq.write_table(self._table, tmp)
         os.replace(tmp, path)
         return path
 
