@@ -120,8 +120,9 @@ def codecs(tmp: Path) -> None:
                    order="sequential")
     for codec, compression in (("raw", "none"), ("raw", "zstd"), ("raw", "lz4"), ("png", "none"), ("jpeg", "none")):
         w = RecordingWriter(tmp / f"c{codec}{compression}", RecorderOptions(codec, compression=compression))
-        dt = timed(lambda: (loop(env, 6, "expert", w), w.close()))
-        steps = sum(r["steps"] + 1 for r in w.rows)
+        done: dict = {}
+        dt = timed(lambda: (done.setdefault("steps", loop(env, 6, "expert", w)), w.close()))
+        steps = done["steps"] + w.episodes  # each episode's file holds its final observation too
         rec = Recording(tmp / f"c{codec}{compression}")
         read = timed(lambda: sum(len(ep.steps["step"]) for ep in rec.episodes()))
         lossless = "lossless" if codec != "jpeg" else "lossy"

@@ -355,15 +355,15 @@ def test_the_index_rewritten_in_parts_equals_the_index_written_at_once(tmp_path)
     (tmp_path / "parts").mkdir()
     once = pq.read_table(write_index(tmp_path / "once", rows))
     index = IndexFile(tmp_path / "parts")
-    for n in (3, 3, 7, 10, 10):  # growing, once unchanged
-        index.write(rows[:n])
+    assert pq.read_table(index.write()).num_rows == 0  # an empty recording has an empty index
+    for lo, hi in ((0, 3), (3, 3), (3, 7), (7, 10), (10, 10)):  # in parts, once nothing new
+        index.add(rows[lo:hi])
+        assert pq.read_table(index.write()).num_rows == hi
     parts = pq.read_table(tmp_path / "parts" / "index.parquet")
     drop = ["recording_id", "episode_uid"]  # each directory has its own recording id
     assert parts.drop(drop).equals(once.drop(drop)) and parts.num_rows == 10
     assert parts.column("record_id").to_pylist() == sorted(r["record_id"] for r in rows)
-    index.write(rows[:2])  # fewer rows than before: not the same rows, so written from scratch
-    assert pq.read_table(tmp_path / "parts" / "index.parquet").column("record_id").to_pylist() == \
-        sorted(r["record_id"] for r in rows[:2])
+    assert index.bytes == sum(r["bytes"] for r in rows)
 
 
 def test_the_periodic_index_is_rewritten_every_n_episodes_then_every_tenth_more(tmp_path, monkeypatch):
@@ -374,7 +374,7 @@ def test_the_periodic_index_is_rewritten_every_n_episodes_then_every_tenth_more(
 
     written = []
     real = schema.IndexFile.write
-    monkeypatch.setattr(schema.IndexFile, "write", lambda self, rows: (written.append(len(rows)), real(self, rows))[1])
+    monkeypatch.setattr(schema.IndexFile, "write", lambda self: (written.append(self.num_rows), real(self))[1])
 
     class Finished:  # what RecordingWriter.finished reads of an episode
         def __init__(self, k):
@@ -386,6 +386,7 @@ def test_the_periodic_index_is_rewritten_every_n_episodes_then_every_tenth_more(
     w = RecordingWriter(tmp_path / "r", RecorderOptions(writer="inline"), index_every=10)
     for k in range(250):
         w.finished(Finished(k))
+        assert len(w._new) < 25  # rows are kept as Python only until the index has them
     w.close()
     assert written == [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 121, 133, 146, 160, 176, 193, 212, 233, 250]
     index = pq.read_table(tmp_path / "r" / "index.parquet")

@@ -25,6 +25,7 @@ import os
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.Grid_pb2 import Grid
@@ -180,33 +181,45 @@ def index_table(rows: list[dict], recording_id: str) -> pa.Table:
 
 
 class IndexFile:
-    """A recording's `index.parquet`, rewritten as its episodes finish. Rows are given whole each
-    time (the ones written before first, unchanged) and each is turned into Arrow once, so a rewrite
-    costs Arrow's concatenation, sort and encoding, not Python over every row so far (which made the
-    periodic index of a long recording quadratic in its episodes)."""
+    """A recording's `index.parquet`, rewritten as its episodes finish. Each row is turned into
+    Arrow once, when it is added, and the rows added are not kept as Python, so a rewrite costs
+    Arrow's concatenation, sort and encoding (Python over every row so far made the periodic index
+    of a long recording quadratic in its episodes, and its rows ~1.5 kB each for its whole life)."""
 
     def __init__(self, directory: Path) -> None:
         self.directory = Path(directory)
-        self._table: pa.Table | None = None  # the rows written so far, sorted by record id
+        self._table: pa.Table | None = None  # the rows added so far, sorted by record id
 
-    def write(self, rows: list[dict]) -> Path:
-        """`index.parquet` of `rows`, replaced atomically."""
-        done = 0 if self._table is None else self._table.num_rows
-        if len(rows) < done:  # not the rows given before: start again
-            self._table, done = None, 0
-        if self._table is None or len(rows) > done:
-            new = index_table(rows[done:], recording_id_of(self.directory))
+    @property
+    def num_rows(self) -> int:
+        return 0 if self._table is None else self._table.num_rows
+
+    @property
+    def bytes(self) -> int:
+        """Bytes of the episode files of the rows added (a row without them counts 0)."""
+        return 0 if self._table is None else int(pc.sum(self._table.column("bytes")).as_py() or 0)
+
+    def add(self, rows: list[dict]) -> None:
+        """Rows of episodes not added before (index_table's columns)."""
+        if rows:
+            new = index_table(rows, recording_id_of(self.directory))
             self._table = new if self._table is None else pa.concat_tables([self._table, new]).sort_by("record_id")
+
+    def write(self) -> Path:
+        """`index.parquet` of the rows added, replaced atomically."""
+        table = self._table if self._table is not None else index_table([], recording_id_of(self.directory))
         path = self.directory / "index.parquet"
         tmp = path.with_name(".index.parquet.tmp")
-        pq.write_table(self._table, tmp)
+        pq.write_table(table, tmp)
         os.replace(tmp, path)
         return path
 
 
 def write_index(directory: Path, rows: list[dict]) -> Path:
     """`index.parquet` in the recording directory, replaced atomically."""
-    return IndexFile(directory).write(rows)
+    index = IndexFile(directory)
+    index.add(rows)
+    return index.write()
 
 
 # ----- schemas an episode file's channels use -----

@@ -378,9 +378,10 @@ class RecordingWriter:
             raise ObjnavError(f"{self.directory}: cannot be created ({exc.strerror})") from None
         self._lock = WriterLock(self.directory, "a recorder") if (meta is not None if lock is None else lock) else None
         self.options, self.prefix, self.index_every = options, prefix, index_every
-        self.rows: list[dict] = []
+        self.episodes = 0  # finished so far
+        self._new: list[dict] = []  # finished episodes' rows not yet in the index (it keeps them as Arrow)
         self._index = IndexFile(self.directory)
-        self._indexed = 0  # rows in the last periodic index
+        self._indexed = 0  # episodes in the last periodic index
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
         self._thread: WriterThread | None = None  # started by the first episode that wants it
         self._seq = 0
@@ -409,23 +410,30 @@ class RecordingWriter:
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
         row = episode.index_row()
-        self.rows.append(row)
+        self.episodes += 1
+        self._new.append(row)
         self._writing.append((episode, row))
         # every index_every episodes, then every tenth more: a rewrite costs O(rows), so O(1) an episode
-        if self.index_every and len(self.rows) - self._indexed >= max(self.index_every, self._indexed // 10):
-            self._indexed = len(self.rows)
+        if self.index_every and self.episodes - self._indexed >= max(self.index_every, self._indexed // 10):
+            self._indexed = self.episodes
             if self._thread is None:
                 self.drain()
-                self._index.write(self.rows)
+                self._index_new()
             else:  # on the writer thread, after the episodes' files: the stepping thread does not wait
-                writing, self._writing, rows = self._writing, [], list(self.rows)
-                self._thread.submit(lambda: (_fill_bytes(writing), self._index.write(rows)))
+                writing, self._writing, new, self._new = self._writing, [], self._new, []
+                self._thread.submit(lambda: (_fill_bytes(writing), self._index.add(new), self._index.write()))
         return row
+
+    def _index_new(self) -> Path:
+        """The index with every finished episode (after `drain()`: their files written)."""
+        new, self._new = self._new, []
+        self._index.add(new)
+        return self._index.write()
 
     @property
     def bytes(self) -> int:
         """Bytes of the episode files written so far."""
-        return sum(r["bytes"] or 0 for r in self.rows)
+        return self._index.bytes + sum(r["bytes"] or 0 for r in self._new)
 
     def drain(self) -> None:
         """Until every finished episode is written (its file renamed, its row's bytes known)."""
@@ -441,7 +449,7 @@ class RecordingWriter:
     def close(self) -> Path:
         try:
             self.drain()
-            return self._index.write(self.rows)
+            return self._index_new()
         finally:
             self.shutdown()
 
