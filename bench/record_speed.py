@@ -10,7 +10,7 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
   median over `--rounds` interleaved rounds (this VM's speed moves by a third between runs);
 - reading back: steps/s decoded (frames and scalars) by the project's reader and by Minari;
 - size and cost per step of the frame codecs and chunk compressions (raw/none, raw/zstd, raw/lz4,
-  png, jpeg), for choosing the default;
+  png, jpeg), for choosing the default, and of zstd's levels 1 (the writer's) and 3;
 - the writer's own work per step at 224x224 (raw frames, inline, on steps collected in memory
   first, so no env runs in the timing): what a writer off the stepping thread must fit beside the
   env's step on the second core.
@@ -131,6 +131,32 @@ def codecs(tmp: Path) -> None:
     env.close()
 
 
+def zstd_levels(n: int) -> None:
+    """The chunk compression's level: size and time per step of zstd levels 1 (the writer's) and 3
+    (zstd's default) on chunks of `flush_every` expert frames, median of 7 interleaved rounds."""
+    import zstandard
+
+    flush = RecorderOptions().flush_every
+    for size in (224, 64):
+        env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=size, height=size,
+                       order="sequential")
+        frames = [s[1]["rgb"] for ep in collect(env, n, "expert") for s in ep]
+        env.close()
+        chunks = [b"".join(f.tobytes() for f in frames[i:i + flush]) for i in range(0, len(frames), flush)]
+        raw = sum(map(len, chunks))
+        compressors = {level: zstandard.ZstdCompressor(level=level) for level in (1, 3)}
+        t: dict = {level: [] for level in compressors}
+        for _ in range(7):  # interleaved rounds, medians: this VM's speed moves between runs
+            for level, c in compressors.items():
+                t[level].append(timed(lambda: [c.compress(ch) for ch in chunks]))
+        line = []
+        for level, c in compressors.items():
+            packed = sum(len(c.compress(ch)) for ch in chunks)
+            line.append(f"level {level}: {raw / packed:4.1f}x smaller, "
+                        f"{statistics.median(t[level]) / len(frames) * 1e6:4.0f} us/step")
+        print(f"  {size}x{size}: {'; '.join(line)}")
+
+
 def collect(env, n: int, policy: str) -> list:
     """`n` episodes' resets and steps as the writer takes them, frames copied."""
     episodes = []
@@ -196,6 +222,8 @@ def main() -> None:
             regime(size, "random", args.short, args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")
         codecs(tmp)
+        print(f"zstd levels, chunks of {RecorderOptions().flush_every} expert frames (median of 7):")
+        zstd_levels(args.long)
         print("the writer's own work at 224x224, raw frames (median of rounds):")
         writer_work(args.long, args.short, args.rounds, tmp)
     finally:

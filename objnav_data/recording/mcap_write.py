@@ -25,6 +25,10 @@ _REC = struct.Struct("<BQ")  # opcode, content length
 _MSG = struct.Struct("<BQHIQQ")  # Message record header: opcode, length, channel, sequence, log, publish
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 _IOV_MAX = 512  # buffers per writev call (the system limit is at least 1024)
+# zstd level 1: on rendered frames a fifth faster than zstd's default level 3 at 64x64 (medians 41
+# and 50 us a step) and level with it to a fifth faster at 224x224 (287 and 369), for chunks 5%
+# and 1% larger (bench/record_speed.py, "zstd levels"); the writer thread has the time to spare least
+ZSTD_LEVEL = 1
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_SUMMARY_OFFSET, OP_DATA_END = 0x07, 0x08, 0x0B, 0x0E, 0x0F
 
 
@@ -52,6 +56,7 @@ class McapWriter:
         self._f = file
         self._fd = file.fileno() if file is not None else None
         self.compression = compression
+        self._compressor = None  # made by the first chunk, kept for the file's others
         # what the next chunk holds, and records not written yet
         self._pending: list = [MAGIC, _record(OP_HEADER, _str(profile) + _str(library))]
         self._schemas: list[bytes] = []  # schema records, repeated in the summary
@@ -142,9 +147,11 @@ class McapWriter:
             raw = b"".join(parts)
             chunk_crc = zlib.crc32(raw)
             if self.compression == "zstd":
-                import zstandard
+                if self._compressor is None:
+                    import zstandard
 
-                body = [zstandard.ZstdCompressor().compress(raw)]
+                    self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+                body = [self._compressor.compress(raw)]
             else:
                 import lz4.frame
 
