@@ -36,8 +36,8 @@ class VisitGrid:
         j = int(math.floor((x - self.origin[0]) / self.cell + 0.5))
         i = int(math.floor((z - self.origin[1]) / self.cell + 0.5))
         nz, nx = self.index.shape
-        if 0 <= i < nz and 0 <= j < nx and self.index[i, j] >= 0:
-            return int(self.index[i, j])
+        if 0 <= i < nz and 0 <= j < nx and (k := self.index.item(i, j)) >= 0:  # (every env step: no numpy scalars)
+            return int(k)
         d = (self.positions[:, 0] - x) ** 2 + (self.positions[:, 1] - z) ** 2
         return int(np.argmin(d))
 

@@ -11,6 +11,7 @@ Paths descend the field, then are string-pulled into corners like AI2-THOR's Nav
 from __future__ import annotations
 
 import heapq
+import math
 
 import numba
 import numpy as np
@@ -73,10 +74,10 @@ def distance_at(nav: Navigation, field: np.ndarray, x: float, z: float) -> float
     nz, nx = s.shape
     # inside four reachable cell centres: bilinear interpolation of the field
     u, v = (x - s.origin[0]) / s.cell, (z - s.origin[1]) / s.cell
-    j0, i0 = int(np.floor(u)), int(np.floor(v))
+    j0, i0 = math.floor(u), math.floor(v)  # (every env step: Python floats, not numpy scalars)
     if 0 <= i0 < nz - 1 and 0 <= j0 < nx - 1:
-        f00, f01 = field[i0, j0], field[i0, j0 + 1]
-        f10, f11 = field[i0 + 1, j0], field[i0 + 1, j0 + 1]
+        f00, f01 = field.item(i0, j0), field.item(i0, j0 + 1)
+        f10, f11 = field.item(i0 + 1, j0), field.item(i0 + 1, j0 + 1)
         if f00 < INF and f01 < INF and f10 < INF and f11 < INF:
             a, b = u - j0, v - i0
             return float((f00 * (1 - a) + f01 * a) * (1 - b) + (f10 * (1 - a) + f11 * a) * b)
