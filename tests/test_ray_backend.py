@@ -67,12 +67,15 @@ def cluster():
 
 
 def _node_with(address: str, resource: str) -> str:
-    """The id of the live node that has `resource`, from the cluster itself."""
+    """The id of the live node that has `resource`, from the cluster itself (marked in the output:
+    Ray prints its own warnings there too, such as lagging heartbeats on a busy machine)."""
     code = ("import ray; ray.init(address=%r, log_to_driver=False); "
-            "print([n['NodeID'] for n in ray.nodes() if n['Alive'] and %r in n['Resources']][0])"
+            "print(*('node-id=' + n['NodeID'] for n in ray.nodes() if n['Alive'] and %r in n['Resources']))"
             % (address, resource))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    return out.stdout.strip().splitlines()[-1]
+    ids = [w.removeprefix("node-id=") for w in out.stdout.split() if w.startswith("node-id=")]
+    assert len(ids) == 1, f"live nodes with {resource}: {ids}\n{out.stdout[-1500:]}{out.stderr[-1500:]}"
+    return ids[0]
 
 
 def _join_node(address: str, resource: str) -> str:
