@@ -25,9 +25,9 @@ _REC = struct.Struct("<BQ")  # opcode, content length
 _MSG = struct.Struct("<BQHIQQ")  # Message record header: opcode, length, channel, sequence, log, publish
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 _IOV_MAX = 512  # buffers per writev call (the system limit is at least 1024)
-# zstd level 1: on rendered frames a fifth faster than zstd's default level 3 at 64x64 (medians 41
-# and 50 us a step) and level with it to a fifth faster at 224x224 (287 and 369), for chunks 5%
-# and 1% larger (bench/record_speed.py, "zstd levels"); the writer thread has the time to spare least
+# zstd level 1: on rendered frames faster than zstd's default level 3 at 224x224 (medians 270-287
+# against 369-388 us a step, three runs) and level with it at 64x64 (41-48 against 42-57), for chunks
+# 1% and 5% larger (bench/record_speed.py, "zstd levels"): the writer thread has the least time to spare
 ZSTD_LEVEL = 1
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_SUMMARY_OFFSET, OP_DATA_END = 0x07, 0x08, 0x0B, 0x0E, 0x0F
 
