@@ -74,6 +74,48 @@ def test_round_trip_raw_exact(raw_recording):
         assert counts.sum() == len(actions) + 1  # every observation counted once
 
 
+def test_episode_headers_and_maps_decode_whole_in_every_file(raw_recording):
+    """Each file's header, floor and visit maps, read with the `mcap` library (CRCs checked): its own
+    ids and times, the scene's grid and config (the episodes of a scene share their serialized
+    parts), and visit counts equal to the steps' own cells."""
+    import json
+
+    from foxglove_schemas_protobuf.Grid_pb2 import Grid
+    from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+    from mcap.reader import make_reader
+    from objnav_data.recording.schema import EpisodeStart
+
+    out, truth = raw_recording
+    rec = Recording(out)
+    scenes = set()
+    for ep in rec.episodes(frames=False):
+        with open(out / "episodes" / f"{ep.record_id}.mcap", "rb") as f:
+            msgs: dict = {}
+            for _, channel, message in make_reader(f, validate_crcs=True).iter_messages():
+                msgs.setdefault(channel.topic, []).append(message)
+        (head,) = [EpisodeStart.FromString(m.data) for m in msgs["/objnav/episode"]]
+        assert head.record_id == ep.record_id and head.policy == "expert" and head.scene == ep.metadata["scene"]
+        assert json.loads(head.env_config_json)["width"] == SIZE and head.width == SIZE and head.image_codec == "raw"
+        cells = np.array(head.reachable_cells)
+        assert len(cells) == head.n_grid == len(set(cells.tolist())) > 0
+        scenes.add(head.scene)
+        for topic, cls in (("/map/floor", Grid), ("/map/floor_image", RawImage)):
+            (m,) = msgs[topic]
+            floor = cls.FromString(m.data)
+            assert floor.timestamp.ToNanoseconds() == m.log_time
+            expect = np.zeros(head.grid_rows * head.grid_cols, np.uint8)
+            expect[cells] = 255
+            assert floor.data == expect.tobytes()
+        assert Grid.FromString(msgs["/map/floor"][0].data).fields[0].name == "reachable"
+        visits = [Grid.FromString(m.data) for m in msgs["/map/visits"]]
+        assert [v.timestamp.ToNanoseconds() for v in visits] == [m.log_time for m in msgs["/map/visits"]]
+        assert all(v.fields[0].name == "visits" and v.cell_stride == 2 for v in visits)
+        final = np.frombuffer(visits[-1].data, np.uint16)[cells]
+        assert np.array_equal(final, np.bincount(ep.steps["cell"], minlength=len(cells)))  # each observation once
+        assert RawImage.FromString(msgs["/map/visits_image"][-1].data).data == visits[-1].data
+    assert len(scenes) < len(rec)  # several episodes per scene: the shared parts were used again
+
+
 def test_round_trip_png_exact(tmp_path):
     truth = record_with_api(tmp_path / "png", 3, "png")
     for ep in Recording(tmp_path / "png").episodes():

@@ -125,12 +125,14 @@ def encode_image(frame: np.ndarray, codec: str, quality: int = 90, t_ns: int = 0
     return msg.SerializeToString()
 
 
-def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str, t_ns: int) -> tuple[Grid, RawImage]:
-    """An (rows, cols) array as foxglove.Grid on the floor plane and as a RawImage."""
+def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str, t_ns: int | None) -> tuple[Grid, RawImage]:
+    """An (rows, cols) array as foxglove.Grid on the floor plane and as a RawImage (`t_ns` None:
+    without timestamps)."""
     rows, cols = values.shape
     cell = start.grid.cell
     grid = Grid(frame_id="world", column_count=cols, data=np.ascontiguousarray(values).tobytes())
-    grid.timestamp.FromNanoseconds(t_ns)
+    if t_ns is not None:
+        grid.timestamp.FromNanoseconds(t_ns)
     grid.cell_size.x = grid.cell_size.y = cell
     grid.cell_stride = values.itemsize
     grid.row_stride = cols * values.itemsize
@@ -142,7 +144,8 @@ def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str, t_ns: int
     grid.pose.orientation.x, grid.pose.orientation.w = h, h
     image = RawImage(width=cols, height=rows, encoding="mono8" if values.itemsize == 1 else "mono16",
                      step=cols * values.itemsize, data=grid.data, frame_id="map")
-    image.timestamp.FromNanoseconds(t_ns)
+    if t_ns is not None:
+        image.timestamp.FromNanoseconds(t_ns)
     return grid, image
 
 
@@ -163,8 +166,10 @@ class EpisodeWriter:
     """One episode's MCAP file; `step()` after every env step, done when it returns True."""
 
     def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
-                 policy: str, options: RecorderOptions, seed: int = 0) -> None:
+                 policy: str, options: RecorderOptions, seed: int = 0, scene_headers: dict | None = None) -> None:
+        """`scene_headers`: a dict the episodes of one recording share, for `_scene_header`."""
         self.directory, self.record_id, self.options, self.start = directory, record_id, options, start
+        self._scene_headers = {} if scene_headers is None else scene_headers
         self.policy = policy
         self.action_names = start.config.action_names
         self.final = directory / episode_file_name(record_id)
@@ -197,19 +202,44 @@ class EpisodeWriter:
         data = msg if isinstance(msg, (bytes, tuple)) else msg.SerializeToString()
         self._w.add_message(channel, t_ns, data, t_ns, self.t)
 
+    def _scene_header(self) -> tuple[bytes, ...]:
+        """What every episode of one scene and config writes alike, serialized once per recording:
+        the EpisodeStart fields of the grid and the config, the floor Grid and its RawImage without
+        their timestamps, and the visit-count Grid and RawImage without their data and timestamps.
+        Each episode appends its own fields to these bytes (protobuf parses concatenated messages
+        as one message, merged): a header's messages take 10 us instead of 158 (a /tmp script)."""
+        s, cfg, codec = self.start, self.start.config, self.options.image_codec
+        hit = self._scene_headers.get(id(s.grid))
+        if hit is not None and hit[0] is s.grid and hit[1] == (cfg, codec):
+            return hit[2]
+        m = rs.EpisodeStart(
+            backend=cfg.sim, width=cfg.width, height=cfg.height, action_names=list(self.action_names),
+            reward_scheme=cfg.reward.scheme, image_codec=codec, grid_origin_x=s.grid.origin[0],
+            grid_origin_z=s.grid.origin[1], cell_size=s.grid.cell, grid_rows=s.grid.shape[0],
+            grid_cols=s.grid.shape[1], reachable_cells=self._cells.tolist(), n_grid=s.grid.n_grid,
+            env_config_json=_config_json(cfg), depth=bool(cfg.depth))
+        floor = np.zeros(s.grid.shape, np.uint8)
+        floor.flat[self._cells] = 255
+        grid, image = _grid_messages(s, floor, "reachable", None)
+        visits, visits_image = _grid_messages(s, self._counts_image, "visits", None)
+        visits.ClearField("data")
+        visits_image.ClearField("data")
+        parts = (m.SerializeToString(), grid.SerializeToString(), image.SerializeToString(),
+                 visits.SerializeToString(), visits_image.SerializeToString())
+        if len(self._scene_headers) >= 64:  # a recording over many scenes: keep the recent ones
+            self._scene_headers.clear()
+        self._scene_headers[id(s.grid)] = (s.grid, (cfg, codec), parts)  # the grid held: its id stays its own
+        return parts
+
     def _write_start(self, t_ns: int, seed: int) -> None:
-        s, ep, cfg = self.start, self.start.episode, self.start.config
+        s, ep = self.start, self.start.episode
+        scene, floor_grid, floor_image = self._scene_header()[:3]
         m = rs.EpisodeStart(
             record_id=self.record_id, episode_id=ep.id, scene=ep.scene, target=ep.object_type,
             split=ep.split, start_yaw=ep.initial_orientation, start_horizon=s.start_horizon,
             shortest_path_length=ep.shortest_path_length or 0.0,
             has_shortest_path=ep.shortest_path_length is not None, difficulty=s.difficulty or "",
-            backend=cfg.sim, noise_seed=s.noise_seed, policy=self.policy, width=cfg.width,
-            height=cfg.height, action_names=list(self.action_names), reward_scheme=cfg.reward.scheme,
-            image_codec=self.options.image_codec, grid_origin_x=s.grid.origin[0], grid_origin_z=s.grid.origin[1],
-            cell_size=s.grid.cell, grid_rows=s.grid.shape[0], grid_cols=s.grid.shape[1],
-            reachable_cells=self._cells.tolist(), n_grid=s.grid.n_grid,
-            env_config_json=_config_json(cfg), depth=bool(cfg.depth), seed=seed)
+            noise_seed=s.noise_seed, policy=self.policy, seed=seed)
         m.start_position.x, m.start_position.y, m.start_position.z = ep.initial_position
         for p in ep.shortest_path or ():
             m.shortest_path.add(x=p[0], y=p[1], z=p[2])
@@ -222,20 +252,24 @@ class EpisodeWriter:
             p = poses.poses.add()
             p.position.x, p.position.y, p.position.z = x, y, z
             p.orientation.w = 1.0
-        self._put("/objnav/episode", m, t_ns)
-        floor = np.zeros(s.grid.shape, np.uint8)
-        floor.flat[self._cells] = 255
-        grid, image = _grid_messages(s, floor, "reachable", t_ns)
-        self._put("/map/floor", grid, t_ns)
-        self._put("/map/floor_image", image, t_ns)
+        self._put("/objnav/episode", scene + m.SerializeToString(), t_ns, rs.EpisodeStart)
+        stamp = Grid()  # the timestamp alone (field 1 of both Grid and RawImage)
+        stamp.timestamp.FromNanoseconds(t_ns)
+        stamp = stamp.SerializeToString()
+        self._put("/map/floor", floor_grid + stamp, t_ns, Grid)
+        self._put("/map/floor_image", floor_image + stamp, t_ns, RawImage)
         self._put("/map/targets", poses, t_ns)
         self._w.flush()  # the header is durable at once: a crash in the first steps leaves a readable file
 
     def _write_visits(self, t_ns: int) -> None:
         self._counts_image.flat[self._cells] = self.counts
-        grid, image = _grid_messages(self.start, self._counts_image, "visits", t_ns)
-        self._put("/map/visits", grid, t_ns)
-        self._put("/map/visits_image", image, t_ns)
+        grid, image = self._scene_header()[3:]
+        values = Grid(data=self._counts_image.tobytes())  # the counts and the time, after the rest
+        values.timestamp.FromNanoseconds(t_ns)
+        image_values = RawImage(data=values.data)
+        image_values.timestamp.CopyFrom(values.timestamp)
+        self._put("/map/visits", grid + values.SerializeToString(), t_ns, Grid)
+        self._put("/map/visits_image", image + image_values.SerializeToString(), t_ns, RawImage)
 
     def _write_step(self, obs: dict, rec: StepRecord, action: int, outcome: StepRecord | None,
                     policy_out: dict | None, done: bool, t_ns: int) -> None:
@@ -385,6 +419,7 @@ class RecordingWriter:
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
         self._thread: WriterThread | None = None  # started by the first episode that wants it
         self._seq = 0
+        self._scene_headers: dict = {}  # EpisodeWriter._scene_header's, for this recording's episodes
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
             meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
                     else uuid.uuid4().hex, **meta, "recorder": asdict(options)}
@@ -402,9 +437,10 @@ class RecordingWriter:
         if self._thread is None and self.options.writer == "thread":
             self._thread = WriterThread()
         if self._thread is None:
-            return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed)
+            return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed,
+                                 self._scene_headers)
         make = functools.partial(EpisodeWriter, self.episodes_dir, record_id, start, owned(obs), first, policy,
-                                 self.options, seed)
+                                 self.options, seed, self._scene_headers)
         return BackgroundEpisode(self._thread, record_id, make, functools.partial(index_row, record_id, start, policy))
 
     def finished(self, episode: EpisodeWriter) -> dict:
