@@ -125,14 +125,12 @@ def encode_image(frame: np.ndarray, codec: str, quality: int = 90, t_ns: int = 0
     return msg.SerializeToString()
 
 
-def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str, t_ns: int | None) -> tuple[Grid, RawImage]:
-    """An (rows, cols) array as foxglove.Grid on the floor plane and as a RawImage (`t_ns` None:
-    without timestamps)."""
+def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str) -> tuple[Grid, RawImage]:
+    """An (rows, cols) array as foxglove.Grid on the floor plane and as a RawImage, without timestamps
+    (`_tail` appends them)."""
     rows, cols = values.shape
     cell = start.grid.cell
     grid = Grid(frame_id="world", column_count=cols, data=np.ascontiguousarray(values).tobytes())
-    if t_ns is not None:
-        grid.timestamp.FromNanoseconds(t_ns)
     grid.cell_size.x = grid.cell_size.y = cell
     grid.cell_stride = values.itemsize
     grid.row_stride = cols * values.itemsize
@@ -144,9 +142,29 @@ def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str, t_ns: int
     grid.pose.orientation.x, grid.pose.orientation.w = h, h
     image = RawImage(width=cols, height=rows, encoding="mono8" if values.itemsize == 1 else "mono16",
                      step=cols * values.itemsize, data=grid.data, frame_id="map")
-    if t_ns is not None:
-        image.timestamp.FromNanoseconds(t_ns)
     return grid, image
+
+
+def _tail(message_class, t_ns: int, data: bytes = b"") -> bytes:
+    """A message's timestamp (and data) serialized alone, to append to the shared rest of it."""
+    msg = message_class(data=data)
+    msg.timestamp.FromNanoseconds(t_ns)
+    return msg.SerializeToString()
+
+
+@dataclass(frozen=True)
+class SceneParts:
+    """What every episode of one scene and config writes alike, serialized: the EpisodeStart fields
+    of the grid and the config, the floor Grid and RawImage without timestamps, and the visit-count
+    Grid and RawImage without data and timestamps. An episode appends its own fields to these bytes
+    (protobuf parses concatenated messages as one, merged): a header's messages take 10 us instead
+    of 158, a visit map's 12 instead of 24 (a /tmp script)."""
+
+    episode_start: bytes
+    floor: bytes
+    floor_image: bytes
+    visits: bytes
+    visits_image: bytes
 
 
 @functools.lru_cache(maxsize=16)
@@ -167,9 +185,8 @@ class EpisodeWriter:
 
     def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
                  policy: str, options: RecorderOptions, seed: int = 0, scene_headers: dict | None = None) -> None:
-        """`scene_headers`: a dict the episodes of one recording share, for `_scene_header`."""
+        """`scene_headers`: a dict the episodes of one recording share, for `_scene_parts`."""
         self.directory, self.record_id, self.options, self.start = directory, record_id, options, start
-        self._scene_headers = {} if scene_headers is None else scene_headers
         self.policy = policy
         self.action_names = start.config.action_names
         self.final = directory / episode_file_name(record_id)
@@ -183,6 +200,7 @@ class EpisodeWriter:
         self._cells = (g.ij[:, 0] * g.shape[1] + g.ij[:, 1]).astype(np.int64)
         self.counts = np.zeros(len(self._cells), np.uint16)  # the env's visit counts, as its records give them
         self._counts_image = np.zeros(g.shape, np.uint16)
+        self._shared = self._scene_parts({} if scene_headers is None else scene_headers)
         self.return_intrinsic = 0.0
         self._end = self._last = None
         now = time.time_ns()
@@ -202,14 +220,10 @@ class EpisodeWriter:
         data = msg if isinstance(msg, (bytes, tuple)) else msg.SerializeToString()
         self._w.add_message(channel, t_ns, data, t_ns, self.t)
 
-    def _scene_header(self) -> tuple[bytes, ...]:
-        """What every episode of one scene and config writes alike, serialized once per recording:
-        the EpisodeStart fields of the grid and the config, the floor Grid and its RawImage without
-        their timestamps, and the visit-count Grid and RawImage without their data and timestamps.
-        Each episode appends its own fields to these bytes (protobuf parses concatenated messages
-        as one message, merged): a header's messages take 10 us instead of 158 (a /tmp script)."""
+    def _scene_parts(self, cache: dict) -> SceneParts:
+        """This episode's scene's `SceneParts`, made once per recording (`cache` is its)."""
         s, cfg, codec = self.start, self.start.config, self.options.image_codec
-        hit = self._scene_headers.get(id(s.grid))
+        hit = cache.get(id(s.grid))
         if hit is not None and hit[0] is s.grid and hit[1] == (cfg, codec):
             return hit[2]
         m = rs.EpisodeStart(
@@ -220,20 +234,19 @@ class EpisodeWriter:
             env_config_json=_config_json(cfg), depth=bool(cfg.depth))
         floor = np.zeros(s.grid.shape, np.uint8)
         floor.flat[self._cells] = 255
-        grid, image = _grid_messages(s, floor, "reachable", None)
-        visits, visits_image = _grid_messages(s, self._counts_image, "visits", None)
+        grid, image = _grid_messages(s, floor, "reachable")
+        visits, visits_image = _grid_messages(s, self._counts_image, "visits")
         visits.ClearField("data")
         visits_image.ClearField("data")
-        parts = (m.SerializeToString(), grid.SerializeToString(), image.SerializeToString(),
-                 visits.SerializeToString(), visits_image.SerializeToString())
-        if len(self._scene_headers) >= 64:  # a recording over many scenes: keep the recent ones
-            self._scene_headers.clear()
-        self._scene_headers[id(s.grid)] = (s.grid, (cfg, codec), parts)  # the grid held: its id stays its own
+        parts = SceneParts(m.SerializeToString(), grid.SerializeToString(), image.SerializeToString(),
+                           visits.SerializeToString(), visits_image.SerializeToString())
+        if len(cache) >= 64:  # a recording over many scenes: keep the recent ones
+            cache.clear()
+        cache[id(s.grid)] = (s.grid, (cfg, codec), parts)  # the grid held: its id stays its own
         return parts
 
     def _write_start(self, t_ns: int, seed: int) -> None:
         s, ep = self.start, self.start.episode
-        scene, floor_grid, floor_image = self._scene_header()[:3]
         m = rs.EpisodeStart(
             record_id=self.record_id, episode_id=ep.id, scene=ep.scene, target=ep.object_type,
             split=ep.split, start_yaw=ep.initial_orientation, start_horizon=s.start_horizon,
@@ -252,24 +265,18 @@ class EpisodeWriter:
             p = poses.poses.add()
             p.position.x, p.position.y, p.position.z = x, y, z
             p.orientation.w = 1.0
-        self._put("/objnav/episode", scene + m.SerializeToString(), t_ns, rs.EpisodeStart)
-        stamp = Grid()  # the timestamp alone (field 1 of both Grid and RawImage)
-        stamp.timestamp.FromNanoseconds(t_ns)
-        stamp = stamp.SerializeToString()
-        self._put("/map/floor", floor_grid + stamp, t_ns, Grid)
-        self._put("/map/floor_image", floor_image + stamp, t_ns, RawImage)
+        shared = self._shared
+        self._put("/objnav/episode", shared.episode_start + m.SerializeToString(), t_ns, rs.EpisodeStart)
+        self._put("/map/floor", shared.floor + _tail(Grid, t_ns), t_ns, Grid)
+        self._put("/map/floor_image", shared.floor_image + _tail(RawImage, t_ns), t_ns, RawImage)
         self._put("/map/targets", poses, t_ns)
         self._w.flush()  # the header is durable at once: a crash in the first steps leaves a readable file
 
     def _write_visits(self, t_ns: int) -> None:
         self._counts_image.flat[self._cells] = self.counts
-        grid, image = self._scene_header()[3:]
-        values = Grid(data=self._counts_image.tobytes())  # the counts and the time, after the rest
-        values.timestamp.FromNanoseconds(t_ns)
-        image_values = RawImage(data=values.data)
-        image_values.timestamp.CopyFrom(values.timestamp)
-        self._put("/map/visits", grid + values.SerializeToString(), t_ns, Grid)
-        self._put("/map/visits_image", image + image_values.SerializeToString(), t_ns, RawImage)
+        counts = self._counts_image.tobytes()
+        self._put("/map/visits", self._shared.visits + _tail(Grid, t_ns, counts), t_ns, Grid)
+        self._put("/map/visits_image", self._shared.visits_image + _tail(RawImage, t_ns, counts), t_ns, RawImage)
 
     def _write_step(self, obs: dict, rec: StepRecord, action: int, outcome: StepRecord | None,
                     policy_out: dict | None, done: bool, t_ns: int) -> None:
@@ -419,7 +426,7 @@ class RecordingWriter:
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
         self._thread: WriterThread | None = None  # started by the first episode that wants it
         self._seq = 0
-        self._scene_headers: dict = {}  # EpisodeWriter._scene_header's, for this recording's episodes
+        self._scene_headers: dict = {}  # EpisodeWriter._scene_parts', for this recording's episodes
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
             meta = {"recording_id": recording_id_of(self.directory) if (self.directory / "recording.json").exists()
                     else uuid.uuid4().hex, **meta, "recorder": asdict(options)}
