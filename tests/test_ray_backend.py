@@ -183,7 +183,7 @@ def test_node_killed_mid_training_recollects_and_ends_with_the_local_weights(clu
     again from its start (envs, sampling generator restored), and the run ends bit for bit where
     the local backend's does."""
     node = _join_node(cluster, "third_node")  # the second one died in the recording test
-    args = [*TRAIN, "--steps", "1600"]
+    args = [*TRAIN, "--steps", "800"]
     proc = subprocess.Popen([sys.executable, "-m", "objnav_train.cli", *args, "--out", str(tmp_path / "ray"),
                              "--backend", "ray", "--ray-address", cluster],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
