@@ -225,6 +225,28 @@ def test_one_bad_file_never_sinks_the_recording(recordings, tmp_path, capsys):
     assert "not mended" in capsys.readouterr().err
 
 
+def test_verify_lists_what_is_wrong_and_shows_progress(recordings, tmp_path, capsys):
+    """By default verify names only the files that are not complete or are left as .part (a
+    recording may hold 100,000 files), with its progress on stderr; --all names every file."""
+    rec = copy_recording(recordings["none"], tmp_path / "rec")
+    files = sorted((rec / "episodes").glob("*.mcap"))
+    assert data_main(["verify", str(rec)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.splitlines() == [f"{len(files)} files: {len(files)} complete, 0 repaired, 0 truncated, "
+                                         "0 damaged, 0 corrupt; index current"]
+    assert f"verifying: {len(files)}/{len(files)} files" in captured.err
+    assert data_main(["verify", str(rec), "--all"]) == 0
+    listed = capsys.readouterr().out.splitlines()[:-1]
+    assert [line.split()[-1] for line in listed] == [f"episodes/{f.name}" for f in files]
+    files[0].write_bytes(files[0].read_bytes()[:3000])  # cut inside its data
+    files[1].rename(files[1].with_name(f".{files[1].name}.part"))  # finished, not renamed
+    assert data_main(["verify", str(rec)]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 4 and not out[0].startswith("complete") and files[0].name in out[0]
+    assert out[1].startswith("complete") and f".{files[1].name}.part" in out[1]
+    assert "index STALE" in out[2] and out[3].startswith("run `objnav-data repair")
+
+
 def test_repair_clears_empty_and_header_only_parts(recordings, tmp_path, capsys):
     rec = copy_recording(recordings["none"], tmp_path / "rec")
     src = longest(rec)

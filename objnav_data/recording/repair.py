@@ -14,6 +14,7 @@ lost at its start: re-record it), and rebuilds the index.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,10 +80,17 @@ def _state(ep: RecordedEpisode, path: Path, rel: str) -> FileState:
     return FileState(rel, "complete", n)
 
 
-def verify(directory: str | Path) -> tuple[list[FileState], bool]:
-    """Every file's state, and whether index.parquet lists exactly the readable files, at their sizes."""
+def verify(directory: str | Path, on_file: Callable[[FileState, int, int], None] | None = None
+           ) -> tuple[list[FileState], bool]:
+    """Every file's state, and whether index.parquet lists exactly the readable files, at their sizes.
+    `on_file(state, k, n)` is called as each file is checked (the k-th of n), for progress."""
     directory = Path(directory)
-    states = [file_state(p, directory) for p in episode_files(directory)]
+    files = episode_files(directory)
+    states = []
+    for p in files:
+        states.append(file_state(p, directory))
+        if on_file is not None:
+            on_file(states[-1], len(states), len(files))
     path = directory / "index.parquet"
     if not path.exists():
         return states, False
