@@ -32,8 +32,8 @@ from objnav_data.errors import ObjnavError
 
 from .config import TrainConfig
 
-STUDY_SCHEMES = ("sparse", "baseline", "explore-till-seen-delta", "explore-till-seen-count", "rnd-till-seen",
-                 "ngu-till-seen")
+STUDY_SCHEMES = ("sparse", "baseline", "explore-till-seen-delta", "explore-till-seen-count", "rnd", "rnd-till-seen",
+                 "ngu-till-seen")  # the study's seven (spec section 7)
 # Student's t, 97.5% quantile, by degrees of freedom (two-sided 95% interval of a mean)
 _T975 = {1: 12.706205, 2: 4.302653, 3: 3.182446, 4: 2.776445, 5: 2.570582, 6: 2.446912, 7: 2.364624,
          8: 2.306004, 9: 2.262157, 10: 2.228139, 12: 2.178813, 15: 2.131450, 20: 2.085963, 30: 2.042272}
