@@ -158,11 +158,14 @@ def test_steps_command_and_index_rebuild(raw_recording, tmp_path, capsys):
     table = pq.read_table(tmp_path / "steps.parquet")
     n = sum(len(v[2]) + 1 for v in truth.values())
     assert table.num_rows == n and {"reward", "r_explore", "x", "yaw", "count_bonus"} <= set(table.column_names)
+    err = capsys.readouterr().err  # progress, one line ended once
+    assert err.endswith("reading: 20/20 episodes\n") and err.count("\n") == 1
     index = pq.read_table(out / "index.parquet")
     (out / "index.parquet").unlink()
     assert Recording(out).index.num_rows == 20  # a lost index is rebuilt from the files
     assert data_main(["index", str(out)]) == 0
     assert pq.read_table(out / "index.parquet").equals(index)
+    assert capsys.readouterr().err.endswith("indexing: 20/20 files\n")
 
 
 def test_rerun_decodes_foxglove_and_step_fields(raw_recording, tmp_path):

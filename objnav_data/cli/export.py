@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from objnav_data.cli.progress import Progress
 from objnav_data.output_paths import output_dir
 from objnav_data.recording.minari_export import export_minari
 
@@ -21,12 +22,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    def progress(k: int, n: int) -> None:
-        if k == n or k % 50 == 0:
-            print(f"\rexporting: {k}/{n} episodes", end="\n" if k == n else "", file=sys.stderr, flush=True)
-
     output_dir(args.out, "OUT")
+    progress = Progress("exporting", "episodes")
     r = export_minari(args.directory, args.out, args.dataset_id, progress)
+    progress.end_line()
     for problem in r["problems"]:
         print(f"skipped: {problem}", file=sys.stderr)
     print(f"{r['path']}: {r['episodes']} episodes ({r['skipped']} not exported: truncated, damaged or empty); "

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from objnav_data.cli.progress import Progress
 from objnav_data.recording.schema import write_index
 from objnav_data.recording.reader import Recording, build_index
 
@@ -18,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     Recording(args.directory)  # checks it is a recording directory
-    table, problems = build_index(args.directory)
+    table, problems = build_index(args.directory, progress=Progress("indexing"))
     path = write_index(args.directory, table.to_pylist())
     for problem in problems:
         print(f"skipped: {problem}", file=sys.stderr)

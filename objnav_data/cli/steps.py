@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from objnav_data.cli.progress import Progress
 from objnav_data.dataset.episodes import save_parquet
 from objnav_data.output_paths import output_file
 from objnav_data.recording.reader import Recording
@@ -20,7 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     output_file(args.out, (".parquet",), "--out")
-    table = steps_table(Recording(args.directory))
+    progress = Progress("reading", "episodes")
+    table = steps_table(Recording(args.directory), progress)
+    progress.end_line()  # damaged files skipped: the count may stop short
     save_parquet(table, args.out)
     episodes = len(set(table.column("record_id").to_pylist()))
     print(f"{args.out}: {table.num_rows} steps of {episodes} episodes, {table.num_columns} columns")

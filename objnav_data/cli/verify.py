@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
-import time
 from pathlib import Path
 
+from objnav_data.cli.progress import Progress
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.repair import OK_STATES, FileState, verify
 
 STATES = ("complete", "repaired", "truncated", "damaged", "corrupt")
-PROGRESS_EVERY_S = 0.5
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -24,21 +22,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     Recording(args.directory)
-    last = [0.0]
+    progress = Progress("verifying")
 
     def on_file(s: FileState, k: int, n: int) -> None:
-        """Files not complete or left as .part (every file with --all) as they are found; progress
-        on stderr."""
+        """Files not complete or left as .part (every file with --all) as they are found."""
         if args.all or s.state != "complete" or s.file.endswith(".part"):
-            if last[0]:
-                print(file=sys.stderr)  # end the progress line before the file's
-                last[0] = 0.0
+            progress.end_line()
             print(f"{s.state:<9} {s.steps:>5} steps  {s.file}" + (f"  ({s.detail})" if s.detail else ""), flush=True)
-        elif (now := time.monotonic()) - last[0] >= PROGRESS_EVERY_S or k == n:
-            print(f"\rverifying: {k}/{n} files", end="", file=sys.stderr, flush=True)
-            last[0] = now
-        if k == n and last[0]:
-            print(file=sys.stderr)
+        progress(k, n)
 
     states, index_ok = verify(args.directory, on_file)
     counts = {k: sum(1 for s in states if s.state == k) for k in STATES}

@@ -17,7 +17,7 @@ import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -316,17 +316,22 @@ def index_row(path: Path, directory: Path) -> dict:
     }
 
 
-def build_index(directory: str | Path, skip_bad: bool = True) -> tuple[pa.Table, list[str]]:
-    """The index from the episode files themselves; (table, one-line problems of unreadable files)."""
+def build_index(directory: str | Path, skip_bad: bool = True,
+                progress: Callable[[int, int], None] | None = None) -> tuple[pa.Table, list[str]]:
+    """The index from the episode files themselves; (table, one-line problems of unreadable files).
+    `progress(k, n)` after each of the n files."""
     directory = Path(directory)
     rows, problems = [], []
-    for path in episode_files(directory):
+    files = episode_files(directory)
+    for k, path in enumerate(files, 1):
         try:
             rows.append(index_row(path, directory))
         except RecordingError as exc:
             if not skip_bad:
                 raise
             problems.append(str(exc))
+        if progress is not None:
+            progress(k, len(files))
     return index_table(rows, recording_id_of(directory)), problems
 
 

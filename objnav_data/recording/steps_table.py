@@ -9,6 +9,8 @@ of a scheme without them. `log_time` is a UTC timestamp. See data/README.md's qu
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pyarrow as pa
 
@@ -57,10 +59,16 @@ def episode_steps(ep: RecordedEpisode, recording_id: str) -> pa.Table:
     return pa.table(columns)
 
 
-def steps_table(recording: Recording) -> pa.Table:
-    """All steps of the recording's readable episodes (damaged files are skipped, see `recording.problems`)."""
+def steps_table(recording: Recording, progress: Callable[[int, int], None] | None = None) -> pa.Table:
+    """All steps of the recording's readable episodes (damaged files are skipped, see
+    `recording.problems`); `progress(k, n)` after each of the index's n episodes read."""
     recording_id = recording_id_of(recording.directory)
-    parts = [episode_steps(ep, recording_id) for ep in recording.episodes(frames=False)]
+    n = len(recording)
+    parts = []
+    for k, ep in enumerate(recording.episodes(frames=False), 1):
+        parts.append(episode_steps(ep, recording_id))
+        if progress is not None:
+            progress(k, n)
     if not parts:
         return pa.table({"recording_id": pa.array([], pa.string()), "episode_uid": pa.array([], pa.string())})
     return pa.concat_tables(parts, promote_options="default")
