@@ -14,7 +14,10 @@ anew, and a step-by-step comparison with the old code showed only `last_action_s
 clamped looks changed (2 steps of 32 in the random recording); the weights' digests stayed. The Ray
 backend (issue 19) seeds a recording's policy per episode (from the seed and the episode's number, so
 any worker on any machine re-runs an episode identically), where one generator ran across a worker's
-episodes: the random recording was written anew; the expert's, deterministic, stayed. The first wave's
+episodes: the random recording was written anew; the expert's, deterministic, stayed. The expert stopped pacing between two cells
+(2026-12-17): its recording was written anew, and BC now trains on the expert's recording as the
+code up to 6332c37 made it, kept in `tests/data/rec_expert_v1` (decoded, it still gives rec_expert's
+old digest, a check that recordings of earlier code read the same), so BC's digests stayed. The first wave's
 agent and env processes are pinned below, so the CPU defaults can move without touching this.
 
 A digest may have more than one known value: torch picks its kernels by CPU, and on an AMD EPYC
@@ -25,6 +28,7 @@ the unchanged code (dc44bb7) and equal over two runs there. A new kind of CPU ma
 """
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -35,6 +39,10 @@ from objnav_data.cli.record import main as record_main
 from objnav_train.cli import main as train_main
 
 EXPECTED = json.loads((Path(__file__).parent / "data" / "behaviour_digests.json").read_text())
+# the expert recording as the expert made it before it stopped pacing (the code up to 6332c37; the
+# recording's digest is rec_expert's old value, e47ec5fc...): BC's digest then measures the learner alone,
+# on every kind of CPU with a known value for it
+FROZEN_EXPERT = Path(__file__).parent / "data" / "rec_expert_v1"
 RECORD = ["--episodes", "3", "--size", "32", "--num-scenes", "2", "--split", "val", "--seed", "3", "--max-steps", "60"]
 # the first wave's agent and env processes, which the digests were made with
 FIRST_WAVE = ["--set", "model.hidden=512", "--set", "model.cnn_encoder=small", "--set", "vector=processes",
@@ -58,7 +66,8 @@ def made(tmp_path_factory) -> Path:
     assert train_main([*LIVE, "--out", str(d / "rnd"), "--steps", "64", "--reward", "rnd-till-seen"]) == 0
     assert train_main(["--source", "replay", str(d / "rec_live"), "--objective", "ppo", "--out", str(d / "replay_ppo"),
                        "--steps", "64", *REPLAY]) == 0
-    assert train_main(["--source", "replay", str(d / "rec_expert"), "--objective", "bc", "--inflection-weighting",
+    shutil.copytree(FROZEN_EXPERT, d / "rec_expert_v1")  # replay writes nothing there, but tests/data stays as it is
+    assert train_main(["--source", "replay", str(d / "rec_expert_v1"), "--objective", "bc", "--inflection-weighting",
                        "--out", str(d / "replay_bc"), "--steps", "64", *REPLAY]) == 0
     return d
 
@@ -73,6 +82,10 @@ def check(name: str, digest: str) -> None:
 @pytest.mark.parametrize("name", ["rec_expert", "rec_random", "rec_live"])
 def test_recordings_unchanged(made, name):
     check(name, recording_digest(made / name))
+
+
+def test_a_recording_made_by_earlier_code_decodes_as_it_did():
+    check("rec_expert_v1", recording_digest(FROZEN_EXPERT))
 
 
 @pytest.mark.parametrize("name", ["live", "rnd", "replay_ppo", "replay_bc"])

@@ -109,6 +109,27 @@ def test_expert_succeeds_random_does_not():
     assert np.mean([r["success"] for r in random]) <= 0.1
 
 
+def test_expert_does_not_pace_between_two_cells():
+    """Four episodes where the expert used to walk back and forth between two cells beside a wall
+    (SPL 0.38-0.54, up to 448 steps; the noise seeds are those of a 200-episode recording), and
+    none of its moves ends where the move before began."""
+    env = make_env(split="val", procedural_scenes=8, episodes_per_scene=24, width=64, height=64, max_steps=500)
+    cases = {"Procedural_Val5_HousePlant_1": 123782980, "Procedural_Val5_Television_1": 1671110977,
+             "Procedural_Val4_Laptop_0": 959577519, "Procedural_Val4_SprayBottle_1": 1764109120}
+    for episode_id, noise_seed in cases.items():
+        obs, info = env.reset(options={"episode_id": episode_id, "noise_seed": noise_seed})
+        policy, moves, done = ExpertPolicy(), [], False
+        while not done:
+            before = info["position"]
+            obs, _, term, trunc, info = env.step(a := policy(env))
+            done = term or trunc
+            if env.action_names[a] == "MoveAhead" and info["last_action_success"]:
+                moves.append((before, info["position"]))
+        back = [k for k in range(1, len(moves)) if np.hypot(moves[k][1][0] - moves[k - 1][0][0],
+                                                             moves[k][1][2] - moves[k - 1][0][2]) < 0.1]
+        assert info["success"] and info["spl"] > 0.7 and not back, (episode_id, info["spl"], info["step"], back[:5])
+
+
 def test_spl_edge_cases():
     assert spl(True, 2.0, 4.0) == 0.5 and spl(True, 2.0, 1.0) == 1.0 and spl(False, 2.0, 2.0) == 0.0
     assert spl(True, 0.0, 0.0) == 1.0 and spl(True, 0.0, 0.25) == 0.0 and spl(True, None, 1.0) == 0.0

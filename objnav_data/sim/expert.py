@@ -2,9 +2,12 @@
 `ExpertPolicy` and the embedded `ObjectNavExpertAction` both take their next action from here.
 
 Away from the goal it compares the geodesic distance at the end of a 0.25 m move in each of the 12
-headings reachable by 30 degree turns and turns towards (or moves along) the best; a move that was
-blocked at this pose is not tried again. At a cell that sees the target it faces the nearest target
-object, sets the horizon towards it, and looks around; after 12 tries there it gives up ("Stop").
+headings reachable by 30 degree turns and turns towards (or moves along) the best. Not tried: a
+move that was blocked at this pose, one the embedded simulator's navigation says would collide,
+and one back onto a position it left in its last few moves (beside a wall the interpolated distance
+is not smooth, and two cells could each look nearer than the other: the expert paced between them
+for hundreds of steps). At a cell that sees the target it faces the nearest target object, sets
+the horizon towards it, and looks around; after 12 tries there it gives up ("Stop").
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from dataclasses import dataclass, field
 
 TURN_TOLERANCE = 16.0  # degrees: a 30 degree turn step lands within 15 of any heading
 HORIZONS = (-30.0, 0.0, 30.0, 60.0)
+TRAIL = 8  # positions the expert remembers having moved from
+REVISIT = 0.1  # metres: a move ending this near a remembered position goes back (a step is 0.25)
 
 
 def _wrap(deg: float) -> float:
@@ -26,6 +31,7 @@ class ExpertMemory:
 
     blocked: list[tuple[float, float, float]] = field(default_factory=list)  # (x, z, heading) of failed moves
     attempts: int = 0  # actions spent at a goal cell without seeing the target
+    trail: list[tuple[float, float]] = field(default_factory=list)  # the last TRAIL positions, latest last
 
 
 def expert_action(controller, object_type: str, metadata: dict, objects: list[dict], memory: ExpertMemory,
@@ -41,20 +47,34 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
     def blocked(heading: float) -> bool:
         return any(abs(bx - x) < 0.02 and abs(bz - z) < 0.02 and abs(_wrap(heading - bh)) < 10.0
                    for bx, bz, bh in memory.blocked)
+    trail = memory.trail
+    if not trail or math.dist(trail[-1], (x, z)) > 0.02:  # moved since the last decision
+        trail.append((x, z))
+        del trail[:-TRAIL]
     geo = controller.geodesic_distance
+    nav = getattr(controller, "navigation", None)  # the embedded simulator's: a move's collision known ahead
     if geo(object_type, x, z) > 0.15:
         memory.attempts = 0
-        best_k, best_g = 0, math.inf
-        for k in range(-5, 7):  # headings yaw + 30 k
+        ahead = []  # (k, distance at the end of the move, whether it goes back) per open heading yaw + 30 k
+        for k in range(-5, 7):
             if blocked(yaw + 30.0 * k):
                 continue
             h = math.radians(yaw + 30.0 * k)
-            g = geo(object_type, x + 0.25 * math.sin(h), z + 0.25 * math.cos(h))
-            if g < best_g - 1e-6 or (abs(g - best_g) <= 1e-6 and abs(k) < abs(best_k)):
+            px, pz = x + 0.25 * math.sin(h), z + 0.25 * math.cos(h)
+            if nav is not None and not nav.segment_clear(x, z, px, pz):
+                continue
+            g = geo(object_type, px, pz)
+            if math.isfinite(g):  # (not into a wall)
+                ahead.append((k, g, any(math.dist(q, (px, pz)) < REVISIT for q in trail[:-1])))
+        if any(not back for _, _, back in ahead):  # going back only when nothing else is open
+            ahead = [a for a in ahead if not a[2]]
+        best_k, best_g = None, math.inf
+        for k, g, _ in ahead:
+            if best_k is None or g < best_g - 1e-6 or (abs(g - best_g) <= 1e-6 and abs(k) < abs(best_k)):
                 best_k, best_g = k, g
         if best_k == 0:
             return "MoveAhead"
-        return "RotateRight" if best_k > 0 else "RotateLeft"
+        return "RotateRight" if best_k is None or best_k > 0 else "RotateLeft"  # None: nothing open, turn on
     # at a cell that sees the target: face it, set the horizon, and look around if needed
     objs = [o for o in objects if o["objectType"] == object_type]
     target = min(objs, key=lambda o: math.dist((o["position"]["x"], o["position"]["z"]), (x, z)))
