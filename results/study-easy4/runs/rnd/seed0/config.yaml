@@ -1,0 +1,90 @@
+out: results/study-easy4/runs/rnd/seed0
+source: live
+steps: 1000000
+budget: cpu-1M
+workers: 32
+rollout: 32
+vector: in_process
+backend: local
+ray_address: ''
+seed: 0
+threads: 1
+checkpoint_every: 50
+val_every: 100
+val_episodes: 400
+val_split: val
+record: null
+init: null
+init_encoder: null
+env:
+  sim: embedded
+  dataset_dir: null
+  split: train
+  scenes: []
+  targets: []
+  difficulties:
+  - easy
+  procedural_scenes: 32
+  episodes_per_scene: 48
+  order: random
+  seed: 0
+  width: 64
+  height: 64
+  depth: false
+  n_actions: 4
+  max_steps: 500
+  reward:
+    scheme: rnd
+    r_slack: -0.01
+    r_success: 10.0
+    w_geo: 1.0
+    r_expl: 5.0
+    r_goal_seen: 3.0
+    decay: 0.98
+    decay_success: 2.5
+    decay_slack: -0.0001
+    decay_count: 0.25
+    ngu_alpha_min: 1.0
+    ngu_alpha_max: 5.0
+  agent_type: stochastic
+  visibility_distance: 1.0
+  field_of_view: 63.453048374758716
+  rotate_step_degrees: 30.0
+model:
+  name: cnn
+  hidden: 128
+  cnn_encoder: cpu
+  cnn_widths:
+  - 16
+  - 16
+  - 32
+  cnn_channels: 32
+  goal_dim: 32
+  encoder_weights: imagenet
+  initial_stop_prob: 0.0
+  freeze_encoder: false
+ppo:
+  lr: 0.0003
+  lr_end: 3.0e-06
+  gamma: 0.99
+  gae_lambda: 0.95
+  epochs: 4
+  value_coef: 0.5
+  entropy_coef: 0.01
+  clip: 0.1
+  value_clip: 0.1
+  max_grad_norm: 0.5
+  num_minibatches: 2
+  seq_len: 32
+  normalize_advantages: false
+  gamma_intrinsic: 0.99
+  beta_extrinsic: 1.0
+  beta_intrinsic: 0.1
+  critic_warmup: 0
+replay:
+  recordings: []
+  objective: ppo
+  inflection_weighting: false
+  batch: 1024
+  prefetch: 16
+  features: false
