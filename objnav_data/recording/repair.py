@@ -87,10 +87,11 @@ def verify(directory: str | Path, on_file: Callable[[FileState, int, int], None]
     directory = Path(directory)
     files = episode_files(directory)
     states = []
-    for p in files:
-        states.append(file_state(p, directory))
+    for k, p in enumerate(files, 1):
+        state = file_state(p, directory)
+        states.append(state)
         if on_file is not None:
-            on_file(states[-1], len(states), len(files))
+            on_file(state, k, len(files))
     path = directory / "index.parquet"
     if not path.exists():
         return states, False

@@ -55,6 +55,7 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
     nav = getattr(controller, "navigation", None)  # the embedded simulator's: a move's collision known ahead
     if geo(object_type, x, z) > 0.15:
         memory.attempts = 0
+        left = trail[:-1]  # the positions moved from before this one
         ahead = []  # (k, distance at the end of the move, whether it goes back) per open heading yaw + 30 k
         for k in range(-5, 7):
             if blocked(yaw + 30.0 * k):
@@ -65,7 +66,7 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
                 continue
             g = geo(object_type, px, pz)
             if math.isfinite(g):  # (not into a wall)
-                ahead.append((k, g, any(math.dist(q, (px, pz)) < REVISIT for q in trail[:-1])))
+                ahead.append((k, g, any(math.dist(q, (px, pz)) < REVISIT for q in left)))
         if any(not back for _, _, back in ahead):  # going back only when nothing else is open
             ahead = [a for a in ahead if not a[2]]
         best_k, best_g = None, math.inf
