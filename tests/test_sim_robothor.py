@@ -1,9 +1,12 @@
 """The RoboTHOR-approximate scenes run the real challenge episodes."""
 
+import numpy as np
 import pytest
 
 from objnav_data.cli.main import main
 from objnav_data.dataset.episodes import load_file
+from objnav_data.env import make_env
+from objnav_data.env.policies import ExpertPolicy, run_episode
 from objnav_data.sim import EmbeddedController
 from objnav_data.sim.robothor_check import check_scene
 
@@ -17,6 +20,19 @@ def test_geodesics_match_dataset(robothor_dir, scene, split, minimum):
     assert r.starts_reachable == r.episodes
     assert r.fraction_within >= minimum and r.path_fraction_within >= minimum
     assert 0.97 < r.median_ratio < 1.06 and 0.97 < r.path_median_ratio < 1.06
+    assert r.in_view == r.episodes  # every target can be seen from the floor (Val1_1's SprayBottle was not)
+
+
+def test_expert_wins_where_targets_were_hidden(robothor_dir):
+    """FloorPlan_Val3_5's Bowl and Mug stood on wall cells with no free cell beside them and its
+    AlarmClock inside another object's block: 40 of its 120 val episodes could not be won. Every
+    target is in view of the floor now, and the expert wins nearly all of the scene's episodes."""
+    c = EmbeddedController("FloorPlan_Val3_5", dataset_dir=robothor_dir, width=16, height=16)
+    assert all(c.goal_in_view(("type", t)) for t in ("Bowl", "Mug", "AlarmClock"))
+    env = make_env(dataset_dir=str(robothor_dir), split="val", scenes=("FloorPlan_Val3_5",), width=16, height=16,
+                   order="sequential")
+    results = [run_episode(env, ExpertPolicy(), options={"episode_index": k}) for k in range(0, 120, 3)]
+    assert np.mean([r["success"] for r in results]) >= 0.95
 
 
 def test_one_object_per_scene_and_target_type(robothor_dir):
@@ -64,3 +80,4 @@ def test_sim_check_command(robothor_dir, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["val"]["scenes"] == 1 and report["val"]["episodes"] == 120
     assert report["val"]["fraction_within"] >= 0.9 and report["val"]["path_fraction_within"] >= 0.9
+    assert report["val"]["in_view"] == 120 and report["val"]["in_view_fraction"] == 1.0

@@ -4,6 +4,8 @@ For each train and val scene: starts reachable, and two shares of episodes withi
 `shortest_path_length`: the planner's geodesic from the start to the end of the dataset's path (the
 floor's fit), and the length of `GetShortestPath(objectType)` from the start (the object's fit: the
 call the dataset was made with). Acceptance for both: >= 95% over a split, >= 90% in every val scene.
+And the share of episodes whose target can be seen from the floor at all (the others no agent can
+succeed on: the ceiling of success).
 """
 
 from __future__ import annotations
@@ -61,10 +63,12 @@ def run(args: argparse.Namespace) -> int:
                 print(f"[{split} {k}/{len(names)}] {name:<22} episodes {r.episodes:>5}  starts reachable "
                       f"{r.starts_reachable:>5}  within {args.tolerance:.0%}: to path end {r.fraction_within:6.1%} "
                       f"(median {r.median_ratio:.3f}), GetShortestPath {r.path_fraction_within:6.1%} "
-                      f"(median {r.path_median_ratio:.3f})  ({time.perf_counter() - t0:.0f} s)")
+                      f"(median {r.path_median_ratio:.3f}), target in view {r.in_view / r.episodes:6.1%}  "
+                      f"({time.perf_counter() - t0:.0f} s)")
         n = sum(r.episodes for r in rows)
         results[split] = {"scenes": len(rows), "episodes": n, "starts_reachable": sum(r.starts_reachable for r in rows),
-                          **_measure(rows, n, "within", ""), **_measure(rows, n, "path_within", "path_")}
+                          **_measure(rows, n, "within", ""), **_measure(rows, n, "path_within", "path_"),
+                          "in_view": sum(r.in_view for r in rows), "in_view_fraction": sum(r.in_view for r in rows) / max(n, 1)}
     if args.json:
         print(json.dumps(results))
     else:
@@ -73,5 +77,6 @@ def run(args: argparse.Namespace) -> int:
                   f"{r['starts_reachable']}/{r['episodes']}; within tolerance: start to path end "
                   f"{r['fraction_within']:.2%} (worst scene {r['worst_scene']} {r['worst_scene_fraction']:.1%}), "
                   f"GetShortestPath(objectType) {r['path_fraction_within']:.2%} (worst scene "
-                  f"{r['path_worst_scene']} {r['path_worst_scene_fraction']:.1%})")
+                  f"{r['path_worst_scene']} {r['path_worst_scene_fraction']:.1%}); target in view from the floor "
+                  f"{r['in_view']}/{r['episodes']} ({r['in_view_fraction']:.2%})")
     return 0

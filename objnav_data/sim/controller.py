@@ -479,6 +479,14 @@ class EmbeddedController:
         (or, where no cell qualifies, from `visibilityDistance`); an object seen from nowhere
         gets its closest reachable cells, as a NavMesh path ends at the closest point.
         """
+        return self._goal(key)[0]
+
+    def goal_in_view(self, key: tuple) -> bool:
+        """Whether some object of `key` can be seen from a reachable cell: if not, no agent can
+        succeed (its goal cells are then the nearest ones, where it stays out of view)."""
+        return self._goal(key)[1]
+
+    def _goal(self, key: tuple) -> tuple[np.ndarray, bool]:
         cur = self._cur
         if key in cur.goal_cache:
             return cur.goal_cache[key]
@@ -486,6 +494,7 @@ class EmbeddedController:
         goal = np.zeros(s.shape, bool)
         cells, cx, cz = self._reachable_centres()
         out = np.zeros(len(s.objects), bool)
+        any_seen = False
         for o in self._matching(*key):
             ox, oy, oz = cur.centres[o]
             d = np.hypot(cx - ox, cz - oz)
@@ -502,10 +511,11 @@ class EmbeddedController:
                             break
                 if found:
                     break
+            any_seen |= found
             if not found and len(d):  # nowhere to see it from: the closest reachable cells (NavMesh style)
                 goal[self._nearest_cells(cells, d)] = True
-        cur.goal_cache[key] = goal
-        return goal
+        cur.goal_cache[key] = goal, any_seen
+        return goal, any_seen
 
     def _matching(self, kind: str, value: str) -> list[int]:
         """Indices of the scene's objects of type `value` (kind "type") or with id `value` ("id")."""

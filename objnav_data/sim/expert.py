@@ -7,7 +7,9 @@ move that was blocked at this pose, one the embedded simulator's navigation says
 and one back onto a position it left in its last few moves (beside a wall the interpolated distance
 is not smooth, and two cells could each look nearer than the other: the expert paced between them
 for hundreds of steps). At a cell that sees the target it faces the nearest target object, sets
-the horizon towards it, and looks around; after 12 tries there it gives up ("Stop").
+the horizon towards it, and looks around; blocked facing it, it steps to the open neighbouring
+pose at the goal cells nearest the target (a pose off a cell's centre may not see a small target
+past a corner); after 12 tries there it gives up ("Stop").
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ TURN_TOLERANCE = 16.0  # degrees: a 30 degree turn step lands within 15 of any h
 HORIZONS = (-30.0, 0.0, 30.0, 60.0)
 TRAIL = 8  # positions the expert remembers having moved from
 REVISIT = 0.1  # metres: a move ending this near a remembered position goes back (a step is 0.25)
+GIVE_UP = 12  # actions at the goal cells without seeing the target before it stops
 
 
 def _wrap(deg: float) -> float:
@@ -32,6 +35,7 @@ class ExpertMemory:
     blocked: list[tuple[float, float, float]] = field(default_factory=list)  # (x, z, heading) of failed moves
     attempts: int = 0  # actions spent at a goal cell without seeing the target
     trail: list[tuple[float, float]] = field(default_factory=list)  # the last TRAIL positions, latest last
+    detour: float | None = None  # heading of a move to another pose at the goal cells, once turned to it
 
 
 def expert_action(controller, object_type: str, metadata: dict, objects: list[dict], memory: ExpertMemory,
@@ -54,7 +58,7 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
     geo = controller.geodesic_distance
     nav = getattr(controller, "navigation", None)  # the embedded simulator's: a move's collision known ahead
     if geo(object_type, x, z) > 0.15:
-        memory.attempts = 0
+        memory.attempts, memory.detour = 0, None
         left = trail[:-1]  # the positions moved from before this one
         ahead = []  # (k, distance at the end of the move, whether it goes back) per open heading yaw + 30 k
         for k in range(-5, 7):
@@ -75,11 +79,21 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
                 best_k, best_g = k, g
         if best_k == 0:
             return "MoveAhead"
-        return "RotateRight" if best_k is None or best_k > 0 else "RotateLeft"  # None: nothing open, turn on
+        if best_k is None:  # nothing open: forget the moves that failed here (motion noise can make a
+            # clear move fail; in a dead end that was its only way out) and turn on
+            memory.blocked = [b for b in memory.blocked if abs(b[0] - x) >= 0.02 or abs(b[1] - z) >= 0.02]
+            return "RotateRight"
+        return "RotateRight" if best_k > 0 else "RotateLeft"
     # at a cell that sees the target: face it, set the horizon, and look around if needed
     objs = [o for o in objects if o["objectType"] == object_type]
     target = min(objs, key=lambda o: math.dist((o["position"]["x"], o["position"]["z"]), (x, z)))
     tx, ty, tz = target["position"]["x"], target["position"]["y"], target["position"]["z"]
+    if memory.detour is not None:  # on the way to a neighbouring pose: turn to its heading, then move
+        err = _wrap(memory.detour - yaw)
+        if abs(err) > TURN_TOLERANCE:
+            return "RotateRight" if err > 0 else "RotateLeft"
+        memory.detour = None
+        return "MoveAhead"
     err = _wrap(math.degrees(math.atan2(tx - x, tz - z)) - yaw)
     if abs(err) > TURN_TOLERANCE:
         return "RotateRight" if err > 0 else "RotateLeft"
@@ -92,6 +106,26 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
             return "LookDown"
         if horizon > want + 1:
             return "LookUp"
-    if memory.attempts > 12:
+    if memory.attempts > GIVE_UP:
         return "Stop"
-    return "MoveAhead" if not blocked(yaw) else "RotateRight"
+    if not blocked(yaw) and (nav is None or nav.segment_clear(x, z, x + 0.25 * math.sin(math.radians(yaw)),
+                                                              z + 0.25 * math.cos(math.radians(yaw)))):
+        return "MoveAhead"  # nearer the target
+    # blocked facing it (a stand, a wall corner): step to the open neighbouring pose nearest the target
+    # within the goal cells, one not left in the last few moves (the off-centre pose may not see it)
+    left = trail[:-1]
+    options = []
+    for k in range(-5, 7):
+        heading = yaw + 30.0 * k
+        if blocked(heading):
+            continue
+        h = math.radians(heading)
+        px, pz = x + 0.25 * math.sin(h), z + 0.25 * math.cos(h)
+        if (nav is not None and not nav.segment_clear(x, z, px, pz)) or geo(object_type, px, pz) > 0.15 \
+                or any(math.dist(q, (px, pz)) < REVISIT for q in left):
+            continue
+        options.append((math.dist((px, pz), (tx, tz)), abs(k), heading))
+    if not options:
+        return "Stop"  # nowhere left to look from
+    memory.detour = min(options)[2]
+    return expert_action(controller, object_type, metadata, objects, memory, can_look, after_step=False)

@@ -4,8 +4,8 @@ Geometry and looks are approximations, not RoboTHOR: the floor grid is rebuilt f
 dataset (every episode start lies on the 0.25 m grid; every shortest path runs through free
 space, and a cell is free where a path passes within half a cell of its centre), everything
 else is wall, and each target type is one object, as in RoboTHOR (the dataset names one target
-object per scene and type): on the wall cell nearest to all of its episodes' path ends (the least
-largest distance), with those ends as its approach points, where `GetShortestPath` to it ends (the
+object per scene and type): on the wall cell beside the floor nearest to all of its episodes' path
+ends (the least largest distance; one object a cell), with those ends as its approach points, where `GetShortestPath` to it ends (the
 real paths end where the object comes into view, 0.6 m apart at the median). There is no furniture
 and no distractor, and objects take the embedded catalogue's shapes. What this gives: the real
 challenge episodes (start pose, target, shortest-path length for SPL) run offline, with floor
@@ -89,13 +89,15 @@ def approximate_scene(name: str, dataset_dir: str | Path) -> Scene:
     by_type: dict[str, list[np.ndarray]] = {}
     for e, p in zip(episodes, paths):
         by_type.setdefault(e.object_type, []).append(p[-1])
-    blocked = np.argwhere(~free)
+    blocked = _exposed_wall_cells(free)
     blocked_xz = np.stack([ox + blocked[:, 1] * CELL, oz + blocked[:, 0] * CELL], axis=1)
+    taken = np.zeros(len(blocked), bool)
     for object_type in sorted(by_type):
         ends = np.unique(np.round(np.array(by_type[object_type]), 3), axis=0)
         kind = OBJECT_KINDS[object_type]
         worst = np.hypot(blocked_xz[:, None, 0] - ends[None, :, 0], blocked_xz[:, None, 1] - ends[None, :, 1]).max(1)
-        k = int(np.argmin(worst))  # the wall cell whose farthest path end is nearest
+        k = int(np.argmin(np.where(taken, np.inf, worst)))  # the free wall cell whose farthest path end is nearest
+        taken[k] = True
         i, j = blocked[k]
         x, z = blocked_xz[k]
         top[i, j] = base = 0.02 if kind.placement == "floor" else _SURFACE_HEIGHT  # a plinth or a surface block
@@ -108,6 +110,17 @@ def approximate_scene(name: str, dataset_dir: str | Path) -> Scene:
     return Scene(name=name, origin=(float(ox), float(oz)), cell=CELL, block_top=top, block_material=material,
                  room=room, palette=palette, floor_palette=np.array([(0.62, 0.58, 0.52)], np.float32),
                  objects=objects, family="robothor-approx", start_hint=(float(starts[0, 0]), float(starts[0, 1])))
+
+
+def _exposed_wall_cells(free: np.ndarray) -> np.ndarray:
+    """(n, 2) blocked cells with a free cell beside them (not diagonally): where an object stands
+    in view of the floor. Objects used to take the nearest wall cell of any kind, which hid them
+    behind their neighbours' full-height blocks or inside another type's block on the same cell:
+    8.3% of the val episodes' targets and 10.3% of train's were out of view from every free cell
+    (`objnav-data sim-check`), so no agent could succeed on them."""
+    pad = np.pad(free, 1)
+    beside = pad[:-2, 1:-1] | pad[2:, 1:-1] | pad[1:-1, :-2] | pad[1:-1, 2:]
+    return np.argwhere(~free & beside)
 
 
 def _components(free: np.ndarray) -> list[np.ndarray]:

@@ -5,6 +5,7 @@ the dataset's shortest path within a tolerance (15%) of `shortest_path_length` (
 `within`); and is the length of `GetShortestPath(objectType)` from the start, the call the dataset
 was made with and clients such as AllenAct take as the optimum, within it (the object's fit:
 `path_within`). Episodes with a zero-length path count when the start is the end (within a cell).
+And can an agent succeed at all: is the target in view from some reachable cell (`in_view`)?
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class SceneCheck:
     median_ratio: float
     path_within: int  # GetShortestPath(objectType) length within tolerance of shortest_path_length
     path_median_ratio: float
+    in_view: int  # episodes whose target can be seen from a reachable cell (the others cannot succeed)
 
     @property
     def fraction_within(self) -> float:
@@ -51,7 +53,7 @@ def check_scene(scene_name: str, dataset_dir: str | Path, splits: tuple[str, ...
     ctrl = EmbeddedController(scene_name, dataset_dir=dataset_dir, width=16, height=16)
     scene, nav = ctrl.scene, ctrl.navigation
     episodes = [e for e in scene_episodes(scene_name, dataset_dir) if splits is None or e.split in splits]
-    reachable = within = path_within = 0
+    reachable = within = path_within = in_view = 0
     ratios, path_ratios = [], []
     for e in episodes:
         sx, sz = e.initial_position[0], e.initial_position[2]
@@ -69,6 +71,7 @@ def check_scene(scene_name: str, dataset_dir: str | Path, splits: tuple[str, ...
         good, ratio = _fits(e.shortest_path_length, length, tolerance)
         path_within += bool(good and ok)
         path_ratios.append(ratio)
+        in_view += ctrl.goal_in_view(("type", e.object_type))
     ctrl.stop()
     return SceneCheck(scene_name, len(episodes), reachable, within, float(np.median(ratios)), path_within,
-                      float(np.median(path_ratios)))
+                      float(np.median(path_ratios)), in_view)
