@@ -158,8 +158,8 @@ def test_steps_command_and_index_rebuild(raw_recording, tmp_path, capsys):
     table = pq.read_table(tmp_path / "steps.parquet")
     n = sum(len(v[2]) + 1 for v in truth.values())
     assert table.num_rows == n and {"reward", "r_explore", "x", "yaw", "count_bonus"} <= set(table.column_names)
-    err = capsys.readouterr().err  # progress, one line ended once
-    assert err.endswith("reading: 20/20 episodes\n") and err.count("\n") == 1
+    err = capsys.readouterr().err  # progress; not a terminal: whole lines, the first and the last
+    assert err.splitlines() == ["reading: 1/20 episodes", "reading: 20/20 episodes"] and "\r" not in err
     index = pq.read_table(out / "index.parquet")
     (out / "index.parquet").unlink()
     assert Recording(out).index.num_rows == 20  # a lost index is rebuilt from the files
@@ -318,3 +318,22 @@ def test_repair_rewrites_a_cut_file_as_valid_mcap(tmp_path):
         assert reader.get_summary().statistics.message_count == sum(1 for _ in reader.iter_messages())
     assert Recording(tmp_path / "cut").index.column("status").to_pylist() == ["truncated"]
     assert data_main(["verify", str(tmp_path / "cut")]) == 0
+
+
+def test_progress_redraws_on_a_terminal_and_writes_lines_elsewhere(monkeypatch):
+    """A log file or CI gets whole lines (at most one every 10 s, and the last); a terminal one line
+    redrawn in place, ended once."""
+    import io
+
+    from objnav_data.progress import Progress, ProgressLine
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+    for stream, expected in ((io.StringIO(), "counting: 1/3 files\ncounting: 3/3 files\n"),
+                             (Terminal(), "\rcounting: 1/3 files\rcounting: 2/3 files\rcounting: 3/3 files\n")):
+        monkeypatch.setattr(sys, "stderr", stream)
+        progress = Progress("counting", line=ProgressLine(every_s=0.0))  # a terminal redraws every report
+        for k in range(1, 4):
+            progress(k, 3)
+        assert stream.getvalue() == expected

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from objnav_data.cli.progress import Progress
+from objnav_data.progress import Progress
 from objnav_data.output_paths import output_dir
 from objnav_data.recording.minari_export import export_minari
 

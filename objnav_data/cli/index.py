@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from objnav_data.cli.progress import Progress
+from objnav_data.progress import Progress
 from objnav_data.recording.schema import write_index
 from objnav_data.recording.reader import Recording, build_index
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from objnav_data.cli.progress import Progress
+from objnav_data.progress import Progress
 from objnav_data.dataset.episodes import save_parquet
 from objnav_data.output_paths import output_file
 from objnav_data.recording.reader import Recording

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from objnav_data.cli.progress import Progress
+from objnav_data.progress import Progress
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.repair import OK_STATES, FileState, verify
 

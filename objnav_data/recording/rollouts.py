@@ -22,6 +22,7 @@ from objnav_data.dataset.episodes import default_dataset_dir
 from objnav_data.env import EnvConfig, config_dict, env_config, episode_set_for, make_env
 from objnav_data.env.policies import POLICIES
 from objnav_data.errors import ObjnavError
+from objnav_data.progress import ProgressLine
 from objnav_data.ray_cluster import BACKENDS
 from objnav_data.recording.episode_job import record_episode
 from objnav_data.recording.schema import write_index
@@ -223,7 +224,8 @@ class _Callback:
 
 
 def _progress_printer(total: int):
-    state = {"n": 0, "steps": 0, "succ": 0, "t0": None, "last": 0.0, "open": False}
+    state = {"n": 0, "steps": 0, "succ": 0, "t0": None}
+    line = ProgressLine()
 
     def update(steps: int | None, success: bool = False, spl: float = 0.0) -> None:
         if steps is None:  # a worker is ready
@@ -232,21 +234,11 @@ def _progress_printer(total: int):
         state["n"] += 1
         state["steps"] += steps
         state["succ"] += bool(success)
-        now = time.perf_counter()
-        if now - state["last"] > 0.5 or state["n"] == total:
-            state["last"] = now
-            rate = state["steps"] / max(now - state["t0"], 1e-9)
-            print(f"\rrecording: {state['n']}/{total} episodes, {state['steps']} steps, {rate:,.0f} steps/s, "
-                  f"success {state['succ'] / state['n']:.2f}", end="\n" if state["n"] == total else "",
-                  file=sys.stderr, flush=True)
-            state["open"] = state["n"] != total
+        rate = state["steps"] / max(time.perf_counter() - (state["t0"] or time.perf_counter()), 1e-9)
+        line.show(f"recording: {state['n']}/{total} episodes, {state['steps']} steps, {rate:,.0f} steps/s, "
+                  f"success {state['succ'] / state['n']:.2f}", last=state["n"] == total)
 
-    def end_line() -> None:
-        if state["open"]:
-            print(file=sys.stderr, flush=True)
-            state["open"] = False
-
-    update.end_line = end_line
+    update.end_line = line.end_line
     return update
 
 
