@@ -13,13 +13,17 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
   png, jpeg), for choosing the default, and of zstd's levels 1 (the writer's) and 3;
 - the writer's own work per step at 224x224 (raw frames, inline, on steps collected in memory
   first, so no env runs in the timing): what a writer off the stepping thread must fit beside the
-  env's step on the second core.
+  env's step on the second core;
+- where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
+  without its syscalls, and all of it, each paired with a bare run.
 Prints, never asserts. Target: overhead under 10% at 224x224 raw in both regimes.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import os
 import shutil
 import statistics
@@ -33,7 +37,9 @@ import numpy as np
 from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy, RandomPolicy
 from objnav_data.recording.reader import Recording
-from objnav_data.recording.writer import RecorderOptions, RecordingWriter
+from objnav_data.recording.mcap_write import McapWriter
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter, index_row
+from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread
 from on_demand import have  # bench/, the script's directory
 
 
@@ -207,6 +213,56 @@ def writer_work(n_long: int, n_short: int, rounds: int, tmp: Path) -> None:
     env.close()
 
 
+class _NoEpisodeFile:
+    """An episode writer that writes nothing: what the hand-off to the writer thread costs alone."""
+
+    bytes = 0
+
+    def step(self, *args, **kwargs) -> bool:
+        return False
+
+
+@contextlib.contextmanager
+def _without_syscalls():
+    """McapWriter making every record but handing nothing to the kernel (no CRC, no writev)."""
+    saved = McapWriter._write, McapWriter._write_chunk
+    McapWriter._write = lambda self, parts, crc=True: None
+    McapWriter._write_chunk = lambda self, pending, chunk: None
+    try:
+        yield
+    finally:
+        McapWriter._write, McapWriter._write_chunk = saved
+
+
+def overhead_split(n_long: int, n_short: int, pairs: int, tmp: Path) -> None:
+    """Where the writer thread's overhead comes from at 224x224 (uncompressed chunks): the hand-off
+    alone (episodes handed over, nothing made), the writer's Python without its syscalls, and all
+    of it; each timed against the bare loop right before it, median of the pairs' ratios."""
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=224, height=224,
+                   order="sequential")
+    for policy, n in (("expert", n_long), ("random", n_short)):
+        loop(env, n, policy)
+        ratios: dict[str, list[float]] = {"hand-off only": [], "no syscalls": [], "all": []}
+        for r in range(pairs):
+            for part in ratios:
+                bare = timed(lambda: loop(env, n, policy))
+                w = RecordingWriter(tmp / f"split{policy}{part}{r}", RecorderOptions("raw", compression="none"))
+                if part == "hand-off only":
+                    w.begin = functools.partial(_handed_off, w)
+                with _without_syscalls() if part == "no syscalls" else contextlib.nullcontext():
+                    t = timed(lambda: (loop(env, n, policy, w), w.drain(), w.shutdown()))
+                ratios[part].append(t / bare - 1)
+        print(f"  {policy:<6}: " + ", ".join(f"{part} {100 * statistics.median(v):+.0f}%" for part, v in ratios.items())
+              + f"  (median of {pairs} pairs)")
+    env.close()
+
+
+def _handed_off(w: RecordingWriter, start, obs, first, policy: str, seq: int | None = None, seed: int = 0):
+    if w._thread is None:
+        w._thread = WriterThread()
+    return BackgroundEpisode(w._thread, "x", _NoEpisodeFile, functools.partial(index_row, "x", start, policy))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=3)
@@ -226,6 +282,8 @@ def main() -> None:
         zstd_levels(args.long)
         print("the writer's own work at 224x224, raw frames (median of rounds):")
         writer_work(args.long, args.short, args.rounds, tmp)
+        print("where the writer thread's overhead comes from, 224x224, uncompressed chunks:")
+        overhead_split(args.long // 2, args.short // 5, 4 * args.rounds, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
