@@ -337,3 +337,18 @@ def test_progress_redraws_on_a_terminal_and_writes_lines_elsewhere(monkeypatch):
         for k in range(1, 4):
             progress(k, 3)
         assert stream.getvalue() == expected
+
+
+def test_one_serialized_stamp_fits_every_stamped_message():
+    """The writer encodes a step's time once and appends it to each message (protobuf merges
+    concatenated fields): that holds while `timestamp` is field 1 of every schema it stamps."""
+    from objnav_data.recording.writer import STAMPED, stamp
+
+    t_ns = 1_765_000_000_123_456_789
+    for cls in STAMPED:
+        field = cls.DESCRIPTOR.fields_by_name["timestamp"]
+        assert field.number == 1 and field.message_type.full_name == "google.protobuf.Timestamp"
+        direct = cls(frame_id="world")
+        direct.timestamp.FromNanoseconds(t_ns)
+        merged = cls.FromString(cls(frame_id="world").SerializeToString() + stamp(t_ns))
+        assert merged == direct and merged.timestamp.ToNanoseconds() == t_ns

@@ -66,7 +66,6 @@ class McapWriter:
         self._chunk_start = self._chunk_end = None
         self._chunk_index: dict[int, list[tuple[int, int]]] = defaultdict(list)
         self._counts: dict[int, int] = defaultdict(int)
-        self._n_messages = 0
         # what is written
         self._offset = 0
         self._data_crc = 0  # CRC-32 of every byte written so far, until the data end
@@ -81,6 +80,15 @@ class McapWriter:
         self._pending.append(rec)
         return sid
 
+    def add_records(self, schemas: tuple[bytes, ...], channels: tuple[bytes, ...]) -> None:
+        """Schema and channel records made by another writer's `register_*` (ids 1, 2, ... in
+        order), for a file that registers the same ones first: they cost nothing to make again."""
+        if self._schemas or self._channels:
+            raise ValueError("add_records before any schema or channel is registered")
+        self._schemas, self._channels = list(schemas), list(channels)
+        self._pending += schemas
+        self._pending += channels
+
     def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
         cid = len(self._channels) + 1
         rec = _record(OP_CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _str(topic) + _str(message_encoding)
@@ -92,17 +100,24 @@ class McapWriter:
     def add_message(self, channel_id: int, log_time: int, data, publish_time: int, sequence: int = 0) -> None:
         """Queue a message in the current chunk; `data` is any bytes-like object or a tuple of them
         (its parts in order), not copied here (nor changed by the caller until the chunk is written)."""
-        parts = data if isinstance(data, tuple) else (data,)
-        n = sum(len(p) for p in parts)
+        parts = self._chunk_parts
+        if type(data) is tuple:
+            n = sum(map(len, data))
+            parts.append(_MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time))
+            parts += data
+        else:
+            n = len(data)
+            parts.append(_MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time))
+            parts.append(data)
         self._chunk_index[channel_id].append((log_time, self._chunk_size))
-        head = _MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time)
-        self._chunk_parts.append(head)
-        self._chunk_parts.extend(parts)
-        self._chunk_size += len(head) + n
+        self._chunk_size += _MSG.size + n
         self._counts[channel_id] += 1
-        self._n_messages += 1
-        self._chunk_start = log_time if self._chunk_start is None else min(self._chunk_start, log_time)
-        self._chunk_end = log_time if self._chunk_end is None else max(self._chunk_end, log_time)
+        if self._chunk_start is None:
+            self._chunk_start = self._chunk_end = log_time
+        elif log_time < self._chunk_start:
+            self._chunk_start = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
 
     def flush(self) -> None:
         """Close the current chunk and hand it, with the records before it, to be written."""
@@ -120,7 +135,7 @@ class McapWriter:
         """Last chunk, data end, summary section, footer."""
         self.flush()
         counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in sorted(self._counts.items()))
-        self._write_summary(counts, self._n_messages)
+        self._write_summary(counts, sum(self._counts.values()))
 
     # ----- bytes to the file -----
     def _write(self, parts: list, crc: bool = True) -> None:

@@ -34,6 +34,7 @@ from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.timestamp_pb2 import Timestamp
 
 from objnav_data.env.config import config_dict
 from objnav_data.env.records import EpisodeEnd, EpisodeStart, StepRecord
@@ -78,11 +79,19 @@ def _quat_yaw_pitch(yaw_deg: float, pitch_deg: float = 0.0) -> tuple[float, floa
     return (cy * sp, sy * cp, -sy * sp, cy * cp)
 
 
-def _pose(msg, x: float, y: float, z: float, q, t_ns: int) -> None:
-    msg.timestamp.FromNanoseconds(t_ns)
-    msg.frame_id = "world"
+def stamp(t_ns: int) -> bytes:
+    """A foxglove message's `timestamp` (field 1 of each stamped schema) serialized alone: a step's
+    messages append the same bytes to the rest of each (protobuf merges concatenated fields), so
+    the time is encoded once a step instead of once a message."""
+    seconds, nanos = divmod(t_ns, 1_000_000_000)
+    return _STAMP_CARRIER(timestamp=Timestamp(seconds=seconds, nanos=nanos)).SerializeToString()
+
+
+def _pose(x: float, y: float, z: float, q, stamp_bytes: bytes) -> bytes:
+    msg = PoseInFrame(frame_id="world")
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
     msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = q
+    return msg.SerializeToString() + stamp_bytes
 
 
 def _varint(n: int) -> bytes:
@@ -95,23 +104,33 @@ def _varint(n: int) -> bytes:
 
 
 _RAW_DATA_TAG = _varint((RawImage.DESCRIPTOR.fields_by_name["data"].number << 3) | 2)
+# every stamped foxglove schema the writer uses has `timestamp` as field 1 (a test checks), so one
+# serialized stamp fits them all
+STAMPED = (RawImage, CompressedImage, PoseInFrame, PosesInFrame, Grid)
+_STAMP_CARRIER = RawImage
 
 
-def encode_raw_image(frame: np.ndarray, encoding: str, t_ns: int, frame_id: str = "camera") -> tuple:
+@functools.lru_cache(maxsize=32)
+def _raw_head(width: int, height: int, encoding: str, step: int, frame_id: str, nbytes: int) -> tuple[bytes, bytes]:
+    """A RawImage's fields but the timestamp and the pixels, and the pixels' tag and length."""
+    head = RawImage(width=width, height=height, encoding=encoding, step=step, frame_id=frame_id)
+    return head.SerializeToString(), _RAW_DATA_TAG + _varint(nbytes)
+
+
+def encode_raw_image(frame: np.ndarray, encoding: str, t_ns: int, frame_id: str = "camera",
+                     stamp_bytes: bytes | None = None) -> tuple:
     """A serialized foxglove.RawImage as its parts: the fields, then the pixels as they are (not
     copied here; protobuf would copy them twice), for `McapWriter.add_message`."""
     frame = np.ascontiguousarray(frame)
-    head = RawImage(width=frame.shape[1], height=frame.shape[0], encoding=encoding,
-                    step=frame.shape[1] * (frame.itemsize * (frame.shape[2] if frame.ndim == 3 else 1)),
-                    frame_id=frame_id)
-    head.timestamp.FromNanoseconds(t_ns)
-    return b"".join((head.SerializeToString(), _RAW_DATA_TAG, _varint(frame.nbytes))), memoryview(frame).cast("B")
+    step = frame.shape[1] * (frame.itemsize * (frame.shape[2] if frame.ndim == 3 else 1))
+    head, data_head = _raw_head(frame.shape[1], frame.shape[0], encoding, step, frame_id, frame.nbytes)
+    return head + (stamp(t_ns) if stamp_bytes is None else stamp_bytes) + data_head, memoryview(frame).cast("B")
 
 
-def encode_image(frame: np.ndarray, codec: str, quality: int = 90, t_ns: int = 0):
+def encode_image(frame: np.ndarray, codec: str, quality: int = 90, t_ns: int = 0, stamp_bytes: bytes | None = None):
     """A frame as a serialized foxglove.RawImage (rgb8, in parts) or a foxglove.CompressedImage (png, jpeg)."""
     if codec == "raw":
-        return encode_raw_image(frame, "rgb8", t_ns)
+        return encode_raw_image(frame, "rgb8", t_ns, stamp_bytes=stamp_bytes)
     else:
         from PIL import Image
 
@@ -145,11 +164,9 @@ def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str) -> tuple[
     return grid, image
 
 
-def _tail(message_class, t_ns: int, data: bytes = b"") -> bytes:
+def _tail(message_class, stamp_bytes: bytes, data: bytes = b"") -> bytes:
     """A message's timestamp (and data) serialized alone, to append to the shared rest of it."""
-    msg = message_class(data=data)
-    msg.timestamp.FromNanoseconds(t_ns)
-    return msg.SerializeToString()
+    return stamp_bytes + message_class(data=data).SerializeToString() if data else stamp_bytes
 
 
 @dataclass(frozen=True)
@@ -180,6 +197,30 @@ def _config_json(cfg) -> str:
         return json.dumps(config_dict(cfg))
 
 
+def topics(codec: str, depth: bool) -> tuple[tuple[str, type], ...]:
+    """(topic, message class) of every channel an episode file has, in the order registered."""
+    image = RawImage if codec == "raw" else CompressedImage
+    return (("/objnav/episode", rs.EpisodeStart), ("/map/floor", Grid), ("/map/floor_image", RawImage),
+            ("/map/targets", PosesInFrame), ("/camera/rgb", image), *((("/camera/depth", RawImage),) if depth else ()),
+            ("/agent/pose", PoseInFrame), ("/objnav/step", rs.Step), ("/map/visits", Grid),
+            ("/map/visits_image", RawImage), ("/objnav/summary", rs.EpisodeSummary))
+
+
+@functools.lru_cache(maxsize=8)
+def channel_records(codec: str, depth: bool) -> tuple[tuple[bytes, ...], tuple[bytes, ...], dict[str, int]]:
+    """The schema records (one per message type) and channel records every episode file registers
+    first, and each topic's channel id: made once, not once per file (50 us an episode)."""
+    w = McapWriter(None)
+    schema_ids: dict[str, int] = {}
+    ids = {}
+    for topic, cls in topics(codec, depth):
+        name = cls.DESCRIPTOR.full_name
+        if name not in schema_ids:
+            schema_ids[name] = w.register_schema(name, "protobuf", schema_data(cls))
+        ids[topic] = w.register_channel(topic, "protobuf", schema_ids[name])
+    return tuple(w._schemas), tuple(w._channels), ids
+
+
 class EpisodeWriter:
     """One episode's MCAP file; `step()` after every env step, done when it returns True."""
 
@@ -193,8 +234,9 @@ class EpisodeWriter:
         self.part = directory / f".{record_id}.mcap.part"
         self._file = open(self.part, "wb", buffering=0)
         self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression])  # chunks cut by flush()
+        schemas, channels, self._channels = channel_records(options.image_codec, bool(start.config.depth))
+        self._w.add_records(schemas, channels)
         self.bytes: int | None = None  # the finished file's size, once it is written
-        self._channels: dict[str, int] = {}
         self.t = 0
         g = start.grid
         self._cells = (g.ij[:, 0] * g.shape[1] + g.ij[:, 1]).astype(np.int64)
@@ -209,16 +251,10 @@ class EpisodeWriter:
         self.counts[first.cell] = first.cell_visits
 
     # ----- low level -----
-    def _put(self, topic: str, msg, t_ns: int, message_class=None) -> None:
-        """Write a protobuf message (or its serialized bytes or their parts, with `message_class`)."""
-        channel = self._channels.get(topic)
-        if channel is None:
-            cls = message_class or type(msg)
-            schema = self._w.register_schema(cls.DESCRIPTOR.full_name, "protobuf", schema_data(cls))
-            channel = self._w.register_channel(topic, "protobuf", schema)
-            self._channels[topic] = channel
+    def _put(self, topic: str, msg, t_ns: int) -> None:
+        """Write a protobuf message (or its serialized bytes, or their parts) on a topic of `TOPICS`."""
         data = msg if isinstance(msg, (bytes, tuple)) else msg.SerializeToString()
-        self._w.add_message(channel, t_ns, data, t_ns, self.t)
+        self._w.add_message(self._channels[topic], t_ns, data, t_ns, self.t)
 
     def _scene_parts(self, cache: dict) -> SceneParts:
         """This episode's scene's `SceneParts`, made once per recording (`cache` is its)."""
@@ -257,7 +293,6 @@ class EpisodeWriter:
         for p in ep.shortest_path or ():
             m.shortest_path.add(x=p[0], y=p[1], z=p[2])
         poses = PosesInFrame(frame_id="world")
-        poses.timestamp.FromNanoseconds(t_ns)
         for obj in s.targets:
             x, y, z = obj.position
             t = m.targets.add(object_id=obj.object_id, object_type=obj.object_type)
@@ -265,63 +300,61 @@ class EpisodeWriter:
             p = poses.poses.add()
             p.position.x, p.position.y, p.position.z = x, y, z
             p.orientation.w = 1.0
-        shared = self._shared
-        self._put("/objnav/episode", shared.episode_start + m.SerializeToString(), t_ns, rs.EpisodeStart)
-        self._put("/map/floor", shared.floor + _tail(Grid, t_ns), t_ns, Grid)
-        self._put("/map/floor_image", shared.floor_image + _tail(RawImage, t_ns), t_ns, RawImage)
-        self._put("/map/targets", poses, t_ns)
+        shared, st = self._shared, stamp(t_ns)
+        self._put("/objnav/episode", shared.episode_start + m.SerializeToString(), t_ns)
+        self._put("/map/floor", shared.floor + st, t_ns)
+        self._put("/map/floor_image", shared.floor_image + st, t_ns)
+        self._put("/map/targets", poses.SerializeToString() + st, t_ns)
         self._w.flush()  # the header is durable at once: a crash in the first steps leaves a readable file
 
-    def _write_visits(self, t_ns: int) -> None:
+    def _write_visits(self, t_ns: int, stamp_bytes: bytes | None = None) -> None:
         self._counts_image.flat[self._cells] = self.counts
         counts = self._counts_image.tobytes()
-        self._put("/map/visits", self._shared.visits + _tail(Grid, t_ns, counts), t_ns, Grid)
-        self._put("/map/visits_image", self._shared.visits_image + _tail(RawImage, t_ns, counts), t_ns, RawImage)
+        st = stamp(t_ns) if stamp_bytes is None else stamp_bytes
+        self._put("/map/visits", self._shared.visits + _tail(Grid, st, counts), t_ns)
+        self._put("/map/visits_image", self._shared.visits_image + _tail(RawImage, st, counts), t_ns)
 
     def _write_step(self, obs: dict, rec: StepRecord, action: int, outcome: StepRecord | None,
                     policy_out: dict | None, done: bool, t_ns: int) -> None:
         x, y, z = rec.position
         yaw, horizon = float(rec.rotation), float(rec.horizon)
-        codec = self.options.image_codec
-        self._put("/camera/rgb", encode_image(obs["rgb"], codec, self.options.jpeg_quality, t_ns), t_ns,
-                  RawImage if codec == "raw" else CompressedImage)
+        codec, st = self.options.image_codec, stamp(t_ns)
+        self._put("/camera/rgb", encode_image(obs["rgb"], codec, self.options.jpeg_quality, t_ns, st), t_ns)
         if "depth" in obs:
-            depth = encode_raw_image(np.asarray(obs["depth"][..., 0], dtype="<f4"), "32FC1", t_ns)
-            self._put("/camera/depth", depth, t_ns, RawImage)
-        pose = PoseInFrame()
-        _pose(pose, x, y, z, _quat_yaw_pitch(yaw, horizon), t_ns)  # the camera: yaw, then the horizon
-        self._put("/agent/pose", pose, t_ns)
-        s = rs.Step(step=self.t, action=action, action_name=self.action_names[action] if action >= 0 else "",
-                    target_visible=bool(rec.target_visible), target_seen=bool(rec.target_seen),
-                    cell=int(rec.cell), cell_visits=int(rec.cell_visits),
-                    cells_visited=int(rec.cells_visited), x=x, y=y, z=z, yaw=yaw, horizon=horizon,
-                    path_length=float(rec.path_length),
-                    geodesic_distance=float(rec.geodesic_distance) if rec.geodesic_distance is not None
-                    else math.nan, done=done)
+            depth = encode_raw_image(np.asarray(obs["depth"][..., 0], dtype="<f4"), "32FC1", t_ns, stamp_bytes=st)
+            self._put("/camera/depth", depth, t_ns)
+        # the camera: yaw, then the horizon
+        self._put("/agent/pose", _pose(x, y, z, _quat_yaw_pitch(yaw, horizon), st), t_ns)
+        fields = dict(step=self.t, action=action, action_name=self.action_names[action] if action >= 0 else "",
+                      target_visible=bool(rec.target_visible), target_seen=bool(rec.target_seen),
+                      cell=int(rec.cell), cell_visits=int(rec.cell_visits),
+                      cells_visited=int(rec.cells_visited), x=x, y=y, z=z, yaw=yaw, horizon=horizon,
+                      path_length=float(rec.path_length),
+                      geodesic_distance=float(rec.geodesic_distance) if rec.geodesic_distance is not None
+                      else math.nan, done=done)
         if outcome is not None:  # the action taken from this observation and what it earned
-            s.reward = float(outcome.reward)
-            s.last_action_success = bool(outcome.last_action_success)
-            for key, name in BREAKDOWN_FIELDS.items():
-                setattr(s, name, outcome.reward_breakdown[key])
-            n_grid = outcome.n_grid
-            s.count_bonus = 1.0 / (outcome.cell_visits * n_grid)
-            s.delta_bonus = (1.0 / n_grid) if outcome.cell_visits == 1 else 0.0
+            n_grid, breakdown = outcome.n_grid, outcome.reward_breakdown
+            fields.update({name: breakdown[key] for key, name in BREAKDOWN_FIELDS.items()},
+                          reward=float(outcome.reward), last_action_success=bool(outcome.last_action_success),
+                          count_bonus=1.0 / (outcome.cell_visits * n_grid),
+                          delta_bonus=(1.0 / n_grid) if outcome.cell_visits == 1 else 0.0)
             if outcome.intrinsic_inputs is not None:
-                s.intrinsic_gate = outcome.intrinsic_inputs["gate"]
+                fields["intrinsic_gate"] = outcome.intrinsic_inputs["gate"]
         if policy_out:
-            s.has_policy = True
+            fields["has_policy"] = True
             if "log_prob" in policy_out:
-                s.log_prob = float(policy_out["log_prob"])
+                fields["log_prob"] = float(policy_out["log_prob"])
             if "action_probs" in policy_out:
-                s.action_probs.extend(np.asarray(policy_out["action_probs"], np.float32).tolist())
+                fields["action_probs"] = np.asarray(policy_out["action_probs"], np.float32).tolist()
             if "values" in policy_out:
-                s.values.extend(np.asarray(policy_out["values"], np.float32).ravel().tolist())
+                fields["values"] = np.asarray(policy_out["values"], np.float32).ravel().tolist()
             for key in ("rnd_error", "ngu_alpha"):
                 if key in policy_out:
-                    setattr(s, key, float(policy_out[key]))
+                    fields[key] = float(policy_out[key])
             if "intrinsic_reward" in policy_out:
-                s.r_intrinsic = float(policy_out["intrinsic_reward"])
-                self.return_intrinsic += s.r_intrinsic
+                fields["r_intrinsic"] = float(policy_out["intrinsic_reward"])
+                self.return_intrinsic += fields["r_intrinsic"]
+        s = rs.Step(**fields)
         self._put("/objnav/step", s, t_ns)
 
     # ----- API -----
