@@ -209,7 +209,7 @@ def topics(codec: str, depth: bool) -> tuple[tuple[str, type], ...]:
 @functools.lru_cache(maxsize=8)
 def channel_records(codec: str, depth: bool) -> tuple[tuple[bytes, ...], tuple[bytes, ...], dict[str, int]]:
     """The schema records (one per message type) and channel records every episode file registers
-    first, and each topic's channel id: made once, not once per file (50 us an episode)."""
+    first, and each topic's channel id: made once, not once per file (~70 us an episode)."""
     w = McapWriter(None)
     schema_ids: dict[str, int] = {}
     ids = {}
@@ -252,7 +252,7 @@ class EpisodeWriter:
 
     # ----- low level -----
     def _put(self, topic: str, msg, t_ns: int) -> None:
-        """Write a protobuf message (or its serialized bytes, or their parts) on a topic of `TOPICS`."""
+        """Write a protobuf message (or its serialized bytes, or their parts) on one of `topics()`."""
         data = msg if isinstance(msg, (bytes, tuple)) else msg.SerializeToString()
         self._w.add_message(self._channels[topic], t_ns, data, t_ns, self.t)
 

@@ -5,11 +5,11 @@ dataset (every episode start lies on the 0.25 m grid; every shortest path runs t
 space, and a cell is free where a path passes within half a cell of its centre), everything
 else is wall, and each target type is one object, as in RoboTHOR (the dataset names one target
 object per scene and type): on the wall cell beside the floor nearest to all of its episodes' path
-ends (the least largest distance; one object a cell), with those ends as its approach points, where `GetShortestPath` to it ends (the
-real paths end where the object comes into view, 0.6 m apart at the median). There is no furniture
-and no distractor, and objects take the embedded catalogue's shapes. What this gives: the real
-challenge episodes (start pose, target, shortest-path length for SPL) run offline, with floor
-outlines close to the real ones.
+ends (the least largest distance; one object a cell), with those ends as its approach points,
+where `GetShortestPath` to it ends (the real paths end where the object comes into view, 0.6 m
+apart at the median). There is no furniture and no distractor, and objects take the embedded
+catalogue's shapes. What this gives: the real challenge episodes (start pose, target,
+shortest-path length for SPL) run offline, with floor outlines close to the real ones.
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ def approximate_scene(name: str, dataset_dir: str | Path) -> Scene:
         ends = np.unique(np.round(np.array(by_type[object_type]), 3), axis=0)
         kind = OBJECT_KINDS[object_type]
         worst = np.hypot(blocked_xz[:, None, 0] - ends[None, :, 0], blocked_xz[:, None, 1] - ends[None, :, 1]).max(1)
-        k = int(np.argmin(np.where(taken, np.inf, worst)))  # the free wall cell whose farthest path end is nearest
+        k = int(np.argmin(np.where(taken, np.inf, worst)))  # the untaken wall cell whose farthest path end is nearest
         taken[k] = True
         i, j = blocked[k]
         x, z = blocked_xz[k]
