@@ -6,8 +6,9 @@ For 224x224 and 64x64 frames, long episodes (the expert, ~30-250 steps) and shor
 random policy, ~5 steps: most episodes early in training), the same env, actions and reset seeds:
 - overhead of `RecordingWriter` (raw frames, CRCs on; inline: chunks uncompressed and zstd; on the
   writer thread: zstd, lz4 and uncompressed) and of Minari's `DataCollector` (Arrow storage; its dataset written at the end
-  included; `minari[create]` is installed on demand) over the bare env loop, in %,
-  median over `--rounds` interleaved rounds (this VM's speed moves by a third between runs);
+  included; `minari[create]` is installed on demand) over the bare env loop, in %: each timed
+  right after a bare run, the median of `--rounds` such pairs (this VM's speed moves by a third
+  within minutes, so a bare time taken once per round can be far from its neighbours');
 - reading back: steps/s decoded (frames and scalars) by the project's reader and by Minari;
 - size and cost per step of the frame codecs and chunk compressions (raw/none, raw/zstd, raw/lz4,
   png, jpeg), for choosing the default, and of zstd's levels 1 (the writer's) and 3;
@@ -94,20 +95,23 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
              "zstd+thread": RecorderOptions("raw", compression="zstd", writer="thread"),
              "lz4+thread": RecorderOptions("raw", compression="lz4", writer="thread"),
              "none+thread": RecorderOptions("raw", compression="none", writer="thread")}
-    t = {"bare": [], **{m: [] for m in modes}, "minari": []}
-    for r in range(rounds):  # interleaved: every side sees the same machine weather
-        t["bare"].append(timed(lambda: loop(env, n, policy)))
+    ratios: dict[str, list[float]] = {**{m: [] for m in modes}, "minari": []}
+    bares = []
+    for r in range(rounds):  # each side right after a bare run of its own: the pair sees the same machine weather
         for mode, options in modes.items():
+            bares.append(timed(lambda: loop(env, n, policy)))
             w = RecordingWriter(tmp / f"{size}{policy}{mode}{r}", options)
-            t[mode].append(timed(lambda: (loop(env, n, policy, w), w.close())))
-        t["minari"].append(timed(lambda: minari_loop(env, n, policy, tmp / "minari", f"{size}{policy}{r}")))
-    bare = statistics.median(t["bare"])
-    over = {k: 100 * (statistics.median(v) / bare - 1) for k, v in t.items() if k != "bare"}
+            ratios[mode].append(timed(lambda: (loop(env, n, policy, w), w.close())) / bares[-1])
+        bares.append(timed(lambda: loop(env, n, policy)))
+        ratios["minari"].append(timed(lambda: minari_loop(env, n, policy, tmp / "minari", f"{size}{policy}{r}"))
+                                / bares[-1])
+    bare = statistics.median(bares)
+    over = {k: 100 * (statistics.median(v) - 1) for k, v in ratios.items()}
     print(f"{size}x{size} {policy:<6} ({n} episodes, {steps} steps, {steps / n:.0f} per episode): bare "
           f"{bare / steps * 1e6:.0f} us/step; recorded raw frames, inline: chunks uncompressed {over['none']:+.0f}%, "
           f"zstd {over['zstd']:+.0f}%; writer thread: zstd {over['zstd+thread']:+.0f}%, lz4 {over['lz4+thread']:+.0f}%, "
           f"uncompressed {over['none+thread']:+.0f}%; Minari DataCollector (arrow) {over['minari']:+.0f}%  "
-          f"(median of {rounds})")
+          f"(median of {rounds} pairs)")
     # reading back, both
     import minari
 
