@@ -21,7 +21,7 @@ from objnav_data.sim.robothor_check import check_scene
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sim-check", help="check the embedded RoboTHOR scenes against the dataset's paths")
+    p = sub.add_parser("sim-check", help="check the embedded RoboTHOR scenes against the dataset's paths, and that every target can be seen")
     p.add_argument("dataset_dir", type=Path)
     p.add_argument("--splits", nargs="+", default=["train", "val"])
     p.add_argument("--scenes", nargs="+", help="only these scenes")
