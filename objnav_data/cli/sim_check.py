@@ -21,7 +21,8 @@ from objnav_data.sim.robothor_check import check_scene
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sim-check", help="check the embedded RoboTHOR scenes against the dataset's paths, and that every target can be seen")
+    p = sub.add_parser("sim-check", help="check the embedded RoboTHOR scenes against the dataset's paths, "
+                                         "and that every target can be seen")
     p.add_argument("dataset_dir", type=Path)
     p.add_argument("--splits", nargs="+", default=["train", "val"])
     p.add_argument("--scenes", nargs="+", help="only these scenes")
@@ -65,10 +66,10 @@ def run(args: argparse.Namespace) -> int:
                       f"(median {r.median_ratio:.3f}), GetShortestPath {r.path_fraction_within:6.1%} "
                       f"(median {r.path_median_ratio:.3f}), target in view {r.in_view / r.episodes:6.1%}  "
                       f"({time.perf_counter() - t0:.0f} s)")
-        n = sum(r.episodes for r in rows)
+        n, in_view = sum(r.episodes for r in rows), sum(r.in_view for r in rows)
         results[split] = {"scenes": len(rows), "episodes": n, "starts_reachable": sum(r.starts_reachable for r in rows),
                           **_measure(rows, n, "within", ""), **_measure(rows, n, "path_within", "path_"),
-                          "in_view": sum(r.in_view for r in rows), "in_view_fraction": sum(r.in_view for r in rows) / max(n, 1)}
+                          "in_view": in_view, "in_view_fraction": in_view / max(n, 1)}
     if args.json:
         print(json.dumps(results))
     else:
