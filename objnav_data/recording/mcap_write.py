@@ -80,9 +80,13 @@ class McapWriter:
         self._pending.append(rec)
         return sid
 
+    def registered(self) -> tuple[tuple[bytes, ...], tuple[bytes, ...]]:
+        """The schema and channel records registered so far, for another file's `add_records`."""
+        return tuple(self._schemas), tuple(self._channels)
+
     def add_records(self, schemas: tuple[bytes, ...], channels: tuple[bytes, ...]) -> None:
-        """Schema and channel records made by another writer's `register_*` (ids 1, 2, ... in
-        order), for a file that registers the same ones first: they cost nothing to make again."""
+        """Schema and channel records made by another writer's `register_*` (`registered()`: ids 1,
+        2, ... in order), for a file that registers the same ones first: they cost nothing to make again."""
         if self._schemas or self._channels:
             raise ValueError("add_records before any schema or channel is registered")
         self._schemas, self._channels = list(schemas), list(channels)
@@ -100,15 +104,13 @@ class McapWriter:
     def add_message(self, channel_id: int, log_time: int, data, publish_time: int, sequence: int = 0) -> None:
         """Queue a message in the current chunk; `data` is any bytes-like object or a tuple of them
         (its parts in order), not copied here (nor changed by the caller until the chunk is written)."""
-        parts = self._chunk_parts
         if type(data) is tuple:
             n = sum(map(len, data))
-            parts.append(_MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time))
-            parts += data
         else:
-            n = len(data)
-            parts.append(_MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time))
-            parts.append(data)
+            n, data = len(data), (data,)
+        parts = self._chunk_parts
+        parts.append(_MSG.pack(OP_MESSAGE, 22 + n, channel_id, sequence, log_time, publish_time))
+        parts += data
         self._chunk_index[channel_id].append((log_time, self._chunk_size))
         self._chunk_size += _MSG.size + n
         self._counts[channel_id] += 1

@@ -84,7 +84,7 @@ def stamp(t_ns: int) -> bytes:
     messages append the same bytes to the rest of each (protobuf merges concatenated fields), so
     the time is encoded once a step instead of once a message."""
     seconds, nanos = divmod(t_ns, 1_000_000_000)
-    return _STAMP_CARRIER(timestamp=Timestamp(seconds=seconds, nanos=nanos)).SerializeToString()
+    return RawImage(timestamp=Timestamp(seconds=seconds, nanos=nanos)).SerializeToString()
 
 
 def _pose(x: float, y: float, z: float, q, stamp_bytes: bytes) -> bytes:
@@ -107,7 +107,6 @@ _RAW_DATA_TAG = _varint((RawImage.DESCRIPTOR.fields_by_name["data"].number << 3)
 # every stamped foxglove schema the writer uses has `timestamp` as field 1 (a test checks), so one
 # serialized stamp fits them all
 STAMPED = (RawImage, CompressedImage, PoseInFrame, PosesInFrame, Grid)
-_STAMP_CARRIER = RawImage
 
 
 @functools.lru_cache(maxsize=32)
@@ -164,9 +163,9 @@ def _grid_messages(start: EpisodeStart, values: np.ndarray, kind: str) -> tuple[
     return grid, image
 
 
-def _tail(message_class, stamp_bytes: bytes, data: bytes = b"") -> bytes:
-    """A message's timestamp (and data) serialized alone, to append to the shared rest of it."""
-    return stamp_bytes + message_class(data=data).SerializeToString() if data else stamp_bytes
+def _tail(message_class, stamp_bytes: bytes, data: bytes) -> bytes:
+    """A message's timestamp and data serialized alone, to append to the shared rest of it."""
+    return stamp_bytes + message_class(data=data).SerializeToString()
 
 
 @dataclass(frozen=True)
@@ -218,7 +217,7 @@ def channel_records(codec: str, depth: bool) -> tuple[tuple[bytes, ...], tuple[b
         if name not in schema_ids:
             schema_ids[name] = w.register_schema(name, "protobuf", schema_data(cls))
         ids[topic] = w.register_channel(topic, "protobuf", schema_ids[name])
-    return tuple(w._schemas), tuple(w._channels), ids
+    return (*w.registered(), ids)
 
 
 class EpisodeWriter:
@@ -307,10 +306,9 @@ class EpisodeWriter:
         self._put("/map/targets", poses.SerializeToString() + st, t_ns)
         self._w.flush()  # the header is durable at once: a crash in the first steps leaves a readable file
 
-    def _write_visits(self, t_ns: int, stamp_bytes: bytes | None = None) -> None:
+    def _write_visits(self, t_ns: int) -> None:
         self._counts_image.flat[self._cells] = self.counts
-        counts = self._counts_image.tobytes()
-        st = stamp(t_ns) if stamp_bytes is None else stamp_bytes
+        counts, st = self._counts_image.tobytes(), stamp(t_ns)
         self._put("/map/visits", self._shared.visits + _tail(Grid, st, counts), t_ns)
         self._put("/map/visits_image", self._shared.visits_image + _tail(RawImage, st, counts), t_ns)
 

@@ -38,6 +38,27 @@ class ExpertMemory:
     detour: float | None = None  # heading of a move to another pose at the goal cells, once turned to it
 
 
+def _move_end(x: float, z: float, heading: float, blocked, nav) -> tuple[float, float] | None:
+    """Where a 0.25 m move along `heading` ends, unless it failed at this pose before or the
+    embedded simulator's navigation (`nav`, None elsewhere) says it would collide."""
+    if blocked(heading):
+        return None
+    h = math.radians(heading)
+    px, pz = x + 0.25 * math.sin(h), z + 0.25 * math.cos(h)
+    if nav is not None and not nav.segment_clear(x, z, px, pz):
+        return None
+    return px, pz
+
+
+def _detour(memory: ExpertMemory, yaw: float) -> str:
+    """Turn to the detour's heading, then move along it (and forget it)."""
+    err = _wrap(memory.detour - yaw)
+    if abs(err) > TURN_TOLERANCE:
+        return "RotateRight" if err > 0 else "RotateLeft"
+    memory.detour = None
+    return "MoveAhead"
+
+
 def expert_action(controller, object_type: str, metadata: dict, objects: list[dict], memory: ExpertMemory,
                   can_look: bool, after_step: bool = True) -> str:
     """The next action name (MoveAhead, RotateLeft/Right, LookUp/Down, or Stop when it gives up);
@@ -55,22 +76,19 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
     if not trail or math.dist(trail[-1], (x, z)) > 0.02:  # moved since the last decision
         trail.append((x, z))
         del trail[:-TRAIL]
+    left = trail[:-1]  # the positions moved from before this one
+
+    def goes_back(end: tuple[float, float]) -> bool:
+        return any(math.dist(q, end) < REVISIT for q in left)
     geo = controller.geodesic_distance
     nav = getattr(controller, "navigation", None)  # the embedded simulator's: a move's collision known ahead
     if geo(object_type, x, z) > 0.15:
         memory.attempts, memory.detour = 0, None
-        left = trail[:-1]  # the positions moved from before this one
         ahead = []  # (k, distance at the end of the move, whether it goes back) per open heading yaw + 30 k
         for k in range(-5, 7):
-            if blocked(yaw + 30.0 * k):
-                continue
-            h = math.radians(yaw + 30.0 * k)
-            px, pz = x + 0.25 * math.sin(h), z + 0.25 * math.cos(h)
-            if nav is not None and not nav.segment_clear(x, z, px, pz):
-                continue
-            g = geo(object_type, px, pz)
-            if math.isfinite(g):  # (not into a wall)
-                ahead.append((k, g, any(math.dist(q, (px, pz)) < REVISIT for q in left)))
+            end = _move_end(x, z, yaw + 30.0 * k, blocked, nav)
+            if end is not None and math.isfinite(g := geo(object_type, *end)):  # (not into a wall)
+                ahead.append((k, g, goes_back(end)))
         if any(not back for _, _, back in ahead):  # going back only when nothing else is open
             ahead = [a for a in ahead if not a[2]]
         best_k, best_g = None, math.inf
@@ -85,15 +103,11 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
             return "RotateRight"
         return "RotateRight" if best_k > 0 else "RotateLeft"
     # at a cell that sees the target: face it, set the horizon, and look around if needed
+    if memory.detour is not None:  # on the way to a neighbouring pose
+        return _detour(memory, yaw)
     objs = [o for o in objects if o["objectType"] == object_type]
     target = min(objs, key=lambda o: math.dist((o["position"]["x"], o["position"]["z"]), (x, z)))
     tx, ty, tz = target["position"]["x"], target["position"]["y"], target["position"]["z"]
-    if memory.detour is not None:  # on the way to a neighbouring pose: turn to its heading, then move
-        err = _wrap(memory.detour - yaw)
-        if abs(err) > TURN_TOLERANCE:
-            return "RotateRight" if err > 0 else "RotateLeft"
-        memory.detour = None
-        return "MoveAhead"
     err = _wrap(math.degrees(math.atan2(tx - x, tz - z)) - yaw)
     if abs(err) > TURN_TOLERANCE:
         return "RotateRight" if err > 0 else "RotateLeft"
@@ -108,24 +122,16 @@ def expert_action(controller, object_type: str, metadata: dict, objects: list[di
             return "LookUp"
     if memory.attempts > GIVE_UP:
         return "Stop"
-    if not blocked(yaw) and (nav is None or nav.segment_clear(x, z, x + 0.25 * math.sin(math.radians(yaw)),
-                                                              z + 0.25 * math.cos(math.radians(yaw)))):
+    if _move_end(x, z, yaw, blocked, nav) is not None:
         return "MoveAhead"  # nearer the target
     # blocked facing it (a stand, a wall corner): step to the open neighbouring pose nearest the target
     # within the goal cells, one not left in the last few moves (the off-centre pose may not see it)
-    left = trail[:-1]
     options = []
     for k in range(-5, 7):
-        heading = yaw + 30.0 * k
-        if blocked(heading):
-            continue
-        h = math.radians(heading)
-        px, pz = x + 0.25 * math.sin(h), z + 0.25 * math.cos(h)
-        if (nav is not None and not nav.segment_clear(x, z, px, pz)) or geo(object_type, px, pz) > 0.15 \
-                or any(math.dist(q, (px, pz)) < REVISIT for q in left):
-            continue
-        options.append((math.dist((px, pz), (tx, tz)), abs(k), heading))
+        end = _move_end(x, z, yaw + 30.0 * k, blocked, nav)
+        if end is not None and geo(object_type, *end) <= 0.15 and not goes_back(end):
+            options.append((math.dist(end, (tx, tz)), abs(k), yaw + 30.0 * k))
     if not options:
         return "Stop"  # nowhere left to look from
     memory.detour = min(options)[2]
-    return expert_action(controller, object_type, metadata, objects, memory, can_look, after_step=False)
+    return _detour(memory, yaw)
