@@ -46,3 +46,13 @@ def output_dir(path: str | Path, flag: str) -> Path:
     elif not os.access(path, os.W_OK | os.X_OK):
         raise ObjnavError(f"{flag} {path}: cannot write in it (permission denied); choose another path")
     return path
+
+
+def outside_recording(path: str | Path, recording: str | Path, flag: str) -> None:
+    """`path` is none of the recording's own files (its index, its recording.json, its episodes/):
+    an output written there would replace what it was made from."""
+    path, recording = Path(path).resolve(), Path(recording).resolve()
+    own = (recording / "index.parquet", recording / "recording.json", recording)
+    if path in own or path.is_relative_to(recording / "episodes"):
+        raise ObjnavError(f"{flag} {path}: is part of the recording {recording} it is made from; "
+                          "write it outside the recording")

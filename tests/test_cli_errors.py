@@ -76,12 +76,19 @@ CASES = [  # (program, arguments with {w} the work directory, {f} an episode fil
     ("objnav-data", "steps {w}/rec --out {w}/x.xyz"), ("objnav-data", "steps {w}/rec --out /proc/nope/s.parquet"),
     ("objnav-data", "export {w}/adir --to minari {w}/m"), ("objnav-data", "export {w}/rec --to minari {w}/afile"),
     ("objnav-data", "export {w}/rec --to hdf5 {w}/m"),
+    ("objnav-data", "steps {w}/rec --out {w}/rec/index.parquet"),
+    ("objnav-data", "steps {w}/rec --out {w}/rec/episodes/s.parquet"),
+    ("objnav-data", "export {w}/rec --to minari {w}/rec"),
+    ("objnav-data", "export {w}/rec --to minari {w}/rec/episodes/m"),
+    ("objnav-data", "generate --scenes 1 --out {w}/afile"),
+    ("objnav-data", "generate --scenes 1 --splits val --out {w}/gen"),
     ("objnav-view", "{w}/nonexistent.mcap"), ("objnav-view", "{w}/fake.pt"), ("objnav-view", "{w}/rec --limit 0"),
     ("objnav-view", "{w}/rec --limit -2"), ("objnav-view", "{w}/rec --limit abc"), ("objnav-view", "{f} --episode nosuch"),
     ("objnav-view", "{w}/rec --web-port 99999"), ("objnav-view", "{w}/rec --save {w}/adir"),
     ("objnav-view", "{w}/rec --save /proc/nope/x.rrd"), ("objnav-view", "{w}/rec --save {w}/x.xyz"),
     ("objnav-view", "{w}/rec --png {w}/x.xyz"), ("objnav-view", "{w}/rec --png {w}/afile/x.png"),
     ("objnav-view", "{w}/adir --overview --png {w}/o.png"),
+    ("objnav-view", "{w}/rec --difficulty extreme --png {w}/d.png"),
 ]
 
 
@@ -104,6 +111,10 @@ def work(tmp_path_factory) -> tuple[Path, Path]:
             with gzip.open(folder / "FloorPlan_Train1_1.json.gz", "wt") as f:  # otherscene's names another
                 json.dump(episodes, f)
     assert record_main(["--out", str(w / "rec"), "--episodes", "2", "--size", "16"]) == 0
+    # a generated split, which another run must not mix new scene files into
+    (w / "gen" / "val" / "episodes").mkdir(parents=True)
+    with gzip.open(w / "gen" / "val" / "episodes" / "Procedural_Val1.json.gz", "wt") as f:
+        json.dump([_episode(0, scene="Procedural_Val1")], f)
     return w, sorted((w / "rec" / "episodes").glob("*.mcap"))[0]
 
 

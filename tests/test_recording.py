@@ -138,6 +138,9 @@ def test_index_filters_and_random_access(raw_recording):
     scene = rec.index.column("scene")[0].as_py()
     sub = rec.select(scene=scene, success=True)
     assert sub.num_rows >= 1 and set(sub.column("scene").to_pylist()) == {scene}
+    hard = rec.select(difficulty="hard")  # a dictionary column: filtered by its values, unknown ones match nothing
+    assert hard.num_rows == rec.index.column("difficulty").to_pylist().count("hard")
+    assert rec.select(difficulty=["hard", "extreme"]).num_rows == hard.num_rows and not rec.select(difficulty="x").num_rows
     rid = rec.index.column("record_id")[3].as_py()
     assert rec.episode(rid).record_id == rid
     eid = rec.index.column("episode_id")[3].as_py()

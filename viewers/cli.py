@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from objnav_data.dataset.task import DIFFICULTIES
 from objnav_data.errors import ObjnavError
 from objnav_data.output_paths import output_file
 from objnav_data.typed_config import OneLineParser
@@ -30,8 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grpc-port", type=int, default=9876, help="data server port for --serve-web (default 9876)")
     p.add_argument("--png", type=Path, help="write a static top-down figure (matplotlib)")
     p.add_argument("--episode", action="append", help="record id or episode id (repeatable)")
-    for f in ("scene", "target", "split", "difficulty", "policy"):
+    for f in ("scene", "target", "split", "policy"):
         p.add_argument(f"--{f}", help=f"with a recording directory: only this {f}")
+    p.add_argument("--difficulty", choices=DIFFICULTIES, help="with a recording directory: only this difficulty")
     p.add_argument("--success", choices=["true", "false"], help="with a recording directory")
     p.add_argument("--limit", type=int, default=None, help="at most this many episodes")
     p.add_argument("--overview", action="store_true",

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from objnav_data.progress import Progress
-from objnav_data.output_paths import output_dir
+from objnav_data.output_paths import output_dir, outside_recording
 from objnav_data.recording.minari_export import export_minari
 
 
@@ -23,6 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     output_dir(args.out, "OUT")
+    outside_recording(args.out, args.directory, "OUT")
     progress = Progress("exporting", "episodes")
     r = export_minari(args.directory, args.out, args.dataset_id, progress)
     progress.end_line()

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
+from objnav_data.output_paths import output_dir
 from objnav_data.sim.generate import generate_dataset
 
 
@@ -22,6 +23,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.scenes < 1 or args.episodes_per_scene < 1:
         raise ObjnavError("--scenes and --episodes-per-scene must be at least 1")
+    output_dir(args.out, "--out")
+    for split in args.splits:  # another split may be added to a dataset; a split is never mixed with another
+        episodes = args.out / split / "episodes"
+        if episodes.is_dir() and (held := len(list(episodes.glob("*.json.gz")))):
+            raise ObjnavError(f"--out {args.out}: {episodes} already holds {held} episode file{'s' * (held != 1)}; "
+                              "generate into a new directory, or remove them first (never a mix of two runs)")
     written = generate_dataset(args.out, args.scenes, args.episodes_per_scene, tuple(args.splits), args.seed)
     for split, n in written.items():
         print(f"{split}: {n} episodes in {args.scenes} scenes -> {args.out / split / 'episodes'}")

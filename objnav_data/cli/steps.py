@@ -7,7 +7,7 @@ from pathlib import Path
 
 from objnav_data.progress import Progress
 from objnav_data.dataset.episodes import save_parquet
-from objnav_data.output_paths import output_file
+from objnav_data.output_paths import output_file, outside_recording
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.steps_table import steps_table
 
@@ -21,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     output_file(args.out, (".parquet",), "--out")
+    outside_recording(args.out, args.directory, "--out")
     progress = Progress("reading", "episodes")
     table = steps_table(Recording(args.directory), progress)
     progress.end_line()  # damaged files skipped: the count may stop short

@@ -377,8 +377,10 @@ class Recording:
             if value is None:
                 continue
             values = value if isinstance(value, (list, tuple, set)) else [value]
-            table = table.filter(pc.is_in(table.column(name), value_set=pa.array(list(values),
-                                                                                  table.schema.field(name).type)))
+            kind = table.schema.field(name).type
+            if pa.types.is_dictionary(kind):  # difficulty: any string filters it (one not in it matches nothing)
+                kind = kind.value_type
+            table = table.filter(pc.is_in(table.column(name), value_set=pa.array(list(values), kind)))
         return table
 
     def episodes(self, frames: bool = True, **filters) -> Iterator[RecordedEpisode]:
