@@ -12,9 +12,9 @@ import sys
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
-from objnav_data.output_paths import output_dir
+from objnav_data.output_paths import output_dir, output_file
 from objnav_data.recording.rollouts import refuse_existing
-from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, with_settings
+from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, to_dict, with_settings
 
 from .checkpoint import load_agent
 from .config import TrainConfig, load_config
@@ -70,17 +70,44 @@ def train_parser() -> OneLineParser:
 
 
 def config_from_args(args) -> tuple[TrainConfig, bool]:
-    """The run's config: YAML (or the resumed run's), then the flags, then `--set`; and whether it resumes."""
-    if args.resume:
-        cfg = load_config(args.resume / "config.yaml")
-    else:
-        cfg = load_config(args.config) if args.config else TrainConfig()
+    """The run's config: YAML (or the resumed run's), then the flags, then `--set`; and whether it resumes.
+
+    A resumed run keeps its own config: settings given with `--resume` must agree with it (a
+    changed reward or budget would not continue the run exactly, so it is refused, not applied)."""
     given = flag_values(TrainConfig, args, FLAGS + REPLAY_FLAGS)
     if args.recordings:
         given.append(("replay.recordings", list(args.recordings), "DIR"))
-    if args.resume:
-        given.append(("out", str(args.resume), "--resume"))
-    return with_settings(cfg, args.set, given), bool(args.resume)
+    if not args.resume:
+        return with_settings(load_config(args.config) if args.config else TrainConfig(), args.set, given), False
+    saved = args.resume / "config.yaml"
+    if not saved.is_file():
+        raise ObjnavError(f"--resume {args.resume}: no config.yaml (not a training run directory?)")
+    cfg = with_settings(load_config(saved), [], [("out", str(args.resume), "--resume")])
+    asked = with_settings(load_config(args.config) if args.config else cfg, args.set, given)
+    changed = [f"{k} ({a!r} in the run, {b!r} given)" for k, (a, b) in _differences(to_dict(cfg), to_dict(asked))
+               if k != "out"]
+    if changed:
+        raise ObjnavError(f"--resume {args.resume} continues the run as configured; given settings differ from its "
+                          f"config.yaml: {'; '.join(changed[:4])}{' ...' if len(changed) > 4 else ''}. Leave them "
+                          "out, or start a new run (--init RUN starts one from this run's weights)")
+    return cfg, True
+
+
+def _differences(a: dict, b: dict, prefix: str = ""):
+    """(dotted key, (value in a, value in b)) where two config trees differ."""
+    for key in a:
+        if isinstance(a[key], dict) and isinstance(b.get(key), dict):
+            yield from _differences(a[key], b[key], f"{prefix}{key}.")
+        elif a[key] != b.get(key):
+            yield f"{prefix}{key}", (a[key], b.get(key))
+
+
+def refuse_existing_run(out: Path) -> None:
+    """A new run never writes over another: its checkpoints and metrics would be mixed with this one's."""
+    held = [name for name in ("checkpoints", "metrics.parquet") if (out / name).exists()]
+    if held:
+        raise ObjnavError(f"--out {out}: already holds a training run ({', '.join(held)}); continue it with "
+                          f"--resume {out}, or train into a new directory")
 
 
 def run_train(argv: list[str]) -> int:
@@ -91,10 +118,19 @@ def run_train(argv: list[str]) -> int:
         raise ObjnavError(f"--until-update {args.until_update}: must be at least 1")
     cfg, resume = config_from_args(args)
     output_dir(cfg.out, "--out")
+    if not resume:
+        refuse_existing_run(Path(cfg.out))
+        if cfg.source == "replay":
+            from .replay import replay_files
+            from .replay_sampler import refuse_overridden
+
+            given = [key for key, _, _ in flag_values(TrainConfig, args, FLAGS)]
+            given += [item.partition("=")[0] for item in args.set]
+            refuse_overridden(given, cfg, replay_files(cfg.replay.recordings))
     if cfg.record:
         output_dir(cfg.record, "--record")
         if not resume:
-            refuse_existing(Path(cfg.record))
+            refuse_existing(Path(cfg.record), "--record")
     result = train(cfg, resume=resume, until_update=args.until_update)
     unit = "recorded steps" if cfg.source == "replay" else "env steps"
     print(f"done: {result['updates']} updates, {result['env_steps']} {unit} -> {cfg.out} "
@@ -125,8 +161,11 @@ def run_eval(argv: list[str]) -> int:
         output_dir(args.out, "--out")
     if args.record:
         output_dir(args.record, "--record")
-    agent, cfg, path = load_agent(args.target)
     splits = ["train", "val"] if args.split == "both" else [args.split]
+    if args.record:  # one recording per split evaluated, in DIR/SPLIT; never inside another recording
+        for d in (Path(args.record), *(Path(args.record) / split for split in splits)):
+            refuse_existing(d, "--record")
+    agent, cfg, path = load_agent(args.target)
     rows = {}
     for split in splits:
         print(f"evaluating {path} on {split}...")
@@ -148,6 +187,8 @@ def run_plot(argv: list[str]) -> int:
     p.add_argument("run", type=Path)
     p.add_argument("--out", type=Path)
     a = p.parse_args(argv)
+    if a.out is not None:
+        output_file(a.out, (".png", ".svg", ".pdf"), "--out")
     print(f"wrote {plot_run(a.run, a.out)}")
     return 0
 
@@ -220,8 +261,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"objnav-train{' ' + name if name else ''}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full disk, a vanished directory
+        kept = "" if name else "; the last checkpoint is kept (make room, then --resume RUN_DIR)"
         print(f"objnav-train{' ' + name if name else ''}: error: cannot write {exc.filename or 'the run'}: "
-              f"{exc.strerror or exc}; the last checkpoint is kept (make room, then --resume RUN_DIR)", file=sys.stderr)
+              f"{exc.strerror or exc}{kept}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("objnav-train: interrupted; resume with --resume RUN_DIR", file=sys.stderr)

@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from objnav_data.env.config import config_dict, env_config
+from objnav_data.env.policies import POLICIES
 from objnav_data.errors import ObjnavError
+from objnav_data.typed_config import to_dict
 
 from .batch import Batch
 from .bc import inflection_coefficient
@@ -43,8 +45,34 @@ def replay_config(cfg: TrainConfig, data: ReplayFiles) -> TrainConfig:
     return replace(cfg, env=env_config(**{**config_dict(cfg.env), **values}))
 
 
-def check_replay(cfg: TrainConfig, agent: ObjectNavAgent) -> None:
-    """Refuse what cannot be replayed before any work: PPO on prediction-error bonuses, stale features."""
+def refuse_overridden(given: list[str], cfg: TrainConfig, data: ReplayFiles) -> None:
+    """Env settings given on the command line (dotted keys) that the recordings decide otherwise are
+    refused: the run takes them from the recordings, so a given one would be dropped without a word."""
+    recorded, asked = data.env_config, to_dict(cfg.env)
+    for key in given:
+        path = key.split(".")[1:] if key.startswith("env.") else []
+        if not path or path[0] not in RECORDED_ENV_FIELDS or path[0] not in recorded:
+            continue
+        was, now = recorded, asked
+        for part in path:
+            was = was.get(part) if isinstance(was, dict) else None
+            now = now.get(part) if isinstance(now, dict) else None
+        if was is not None and was != now:
+            raise ObjnavError(f"{key} {now!r}: the recordings were made with {was!r}, and replay takes {path[0]} from "
+                              "them (validation and eval run as they were recorded); leave it out")
+
+
+def check_replay(cfg: TrainConfig, data: ReplayFiles, agent: ObjectNavAgent) -> None:
+    """Refuse what cannot be replayed before any work: PPO on scripted policies' episodes or on
+    prediction-error bonuses, features of a trained encoder or stale ones."""
+    if cfg.replay.features and cfg.model.name == "cnn":
+        raise ObjnavError("--features: the cnn encoder is trained, so its features cannot be stored; "
+                          "use rgb-resnet18 or rgbd-resnet18")
+    scripted = sorted(set(data.policies) & set(POLICIES))  # these never record log-probs and values
+    if cfg.replay.objective == "ppo" and scripted:
+        raise ObjnavError(f"--objective ppo: the recordings hold episodes of the {', '.join(scripted)} policy, "
+                          "with no recorded log-probs and values; PPO from replay needs recordings made by "
+                          "objnav-train --record or objnav-train eval --record, or use --objective bc")
     if cfg.replay.objective == "ppo" and cfg.env.reward.intrinsic:
         raise ObjnavError(f"--objective ppo on {cfg.env.reward.scheme} recordings: prediction-error bonuses come "
                           "from the live predictor and cannot be replayed; use --objective bc or a count-based scheme")
@@ -53,9 +81,6 @@ def check_replay(cfg: TrainConfig, agent: ObjectNavAgent) -> None:
     from .features import encoder_digest, read_features_meta
 
     model = cfg.model
-    if model.name == "cnn":
-        raise ObjnavError("--features: the cnn encoder is trained, so its features cannot be stored; "
-                          "use rgb-resnet18 or rgbd-resnet18")
     digest = encoder_digest(agent)
     for d in cfg.replay.recordings:
         meta = read_features_meta(features_dir(Path(d), model.name))

@@ -60,6 +60,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
             checkpoint.init_from(agent, cfg.init)
         if cfg.init_encoder:
             checkpoint.init_from(agent, cfg.init_encoder, encoder_only=True)
+        if data is not None:  # what cannot be replayed is refused before the run directory is made
+            check_replay(cfg, data, agent)
     log("config:\n" + yaml.safe_dump(to_dict(cfg), sort_keys=False))
     run.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run / "config.yaml")
@@ -108,7 +110,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         log(f"replay: {len(data.files)} complete episodes, {data.steps} steps, policies {', '.join(data.policies)}"
             + (f" ({data.skipped} truncated episodes left out)" if data.skipped else ""))
         st = restore() if resume else None
-        check_replay(cfg, agent)
+        if resume:
+            check_replay(cfg, data, agent)
         sampler = ReplaySampler(cfg, data, cfg.model.hidden, tuple(st["replay_position"]) if st else (0, 0), log)
     else:
         recorder = None

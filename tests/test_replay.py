@@ -207,3 +207,11 @@ def test_replay_bad_inputs_exit_2(expert_rec, tmp_path, capsys):
     assert "cnn encoder is trained" in capsys.readouterr().err
     assert train_main([str(expert_rec), "--out", str(tmp_path / "r")]) == 2
     assert "--source replay" in capsys.readouterr().err
+    # env settings come from the recordings: one given otherwise is refused, not dropped
+    for given, said in ((["--size", "64"], "env.width 64: the recordings were made with 32"),
+                        (["--reward", "rnd"], "env.reward.scheme 'rnd': the recordings were made with 'sparse'"),
+                        (["--set", "env.max_steps=9"], "env.max_steps 9: the recordings were made with 60")):
+        assert train_main(["--source", "replay", str(expert_rec), "--objective", "bc", *given,
+                           "--out", str(tmp_path / "r")]) == 2
+        assert said in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

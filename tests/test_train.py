@@ -57,6 +57,18 @@ def test_short_run_writes_a_run_directory(tmp_path, capsys):
     assert (run / "eval" / "eval_success_vs_distance.png").stat().st_size > 10_000
     assert train_main(["plot", str(run)]) == 0
     assert (run / "training_curves.png").stat().st_size > 10_000
+    # a run directory is never written over, a resumed run never changed, a recording never mixed
+    capsys.readouterr()
+    before = (run / "checkpoints" / "latest.pt").read_bytes()
+    assert train_main(["--config", str(_config(tmp_path)), "--out", str(run), "--steps", "96", *SMALL]) == 2
+    assert "already holds a training run" in capsys.readouterr().err
+    assert train_main(["--resume", str(run), "--reward", "sparse", "--steps", "200"]) == 2
+    err = capsys.readouterr().err
+    assert "env.reward.scheme ('explore-till-seen-count' in the run, 'sparse' given)" in err and "steps (96" in err
+    assert train_main(["--resume", str(run), "--steps", "96"]) == 0  # the run's own settings: it continues
+    assert train_main(["eval", str(run), "--episodes", "2", "--record", str(rec)]) == 2
+    assert "--record " + str(rec) + ": already holds a recording" in capsys.readouterr().err
+    assert (run / "checkpoints" / "latest.pt").read_bytes() == before
 
 
 def test_resume_after_sigkill_is_exact(tmp_path):

@@ -146,14 +146,14 @@ def record(config: RecordConfig, progress=None) -> dict:
         owner.release()
 
 
-def refuse_existing(out: Path) -> None:
+def refuse_existing(out: Path, flag: str = "--out") -> None:
     """One recording per directory: an existing one is never mixed with a new one."""
     if out.exists() and not out.is_dir():
-        raise ObjnavError(f"--out {out}: exists and is not a directory; choose a new directory")
+        raise ObjnavError(f"{flag} {out}: exists and is not a directory; choose a new directory")
     episodes = out / "episodes"
     n = sum(1 for _ in episodes.iterdir()) if episodes.is_dir() else 0
     if n or (out / "index.parquet").exists():
-        raise ObjnavError(f"--out {out}: already holds a recording ({n} episode files); record into a new "
+        raise ObjnavError(f"{flag} {out}: already holds a recording ({n} episode files); record into a new "
                           "directory (a recording is never mixed with another)")
 
 
