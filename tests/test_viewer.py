@@ -358,3 +358,17 @@ def test_web_viewer_screenshot_in_chromium(recordings, tmp_path):
         proc.terminate()
         proc.wait(timeout=10)
     _check_screenshot(out)
+
+
+def test_demo_recordings_are_made_again_on_a_second_run(tmp_path, capsys):
+    """`make demo` run twice: its own recordings from the first run are replaced, not refused."""
+    from objnav_data.recording import Recording
+    from viewers.demo import record_and_view
+
+    for policy in ("expert", "random"):  # what an earlier demo left (smaller, to keep this test short)
+        assert record_main(["--out", str(tmp_path / f"recording-{policy}"), "--episodes", "1", "--size", "16",
+                            "--policy", policy]) == 0
+    written = record_and_view(tmp_path)
+    assert "replacing the earlier demo's" in capsys.readouterr().out
+    assert Recording(tmp_path / "recording-expert").index.num_rows == 4  # the demo's own 4 episodes, 224x224
+    assert (tmp_path / "trajectories_expert_vs_random.png") in written

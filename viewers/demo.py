@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from pathlib import Path
 
@@ -40,6 +41,10 @@ def record_and_view(out: Path) -> list[Path]:
 
     written = []
     for policy, n in (("expert", 4), ("random", 4)):  # the same seed and count: the same dataset episodes
+        previous = out / f"recording-{policy}"
+        if (previous / "recording.json").is_file():  # the demo's own, from an earlier `make demo`: made again
+            print(f"replacing the earlier demo's {previous}")
+            shutil.rmtree(previous)
         config = RecordConfig(out=str(out / f"recording-{policy}"), policy=policy, episodes=n, seed=1,
                               env=EnvConfig(split="val", procedural_scenes=2, width=224, height=224))
         s = record(config)
