@@ -24,7 +24,7 @@ def _floor_image(meta: dict) -> tuple[np.ndarray, list[float]]:
     return floor.reshape(rows, cols), extent
 
 
-def draw(ax, ep: RecordedEpisode, legend: bool = True) -> None:
+def draw(ax, ep: RecordedEpisode) -> None:
     meta, steps, summary = ep.metadata, ep.steps, ep.summary
     floor, extent = _floor_image(meta)
     ax.imshow(np.where(floor, 0.93, 0.55), cmap="gray", vmin=0, vmax=1, origin="lower", extent=extent,
@@ -52,8 +52,6 @@ def draw(ax, ep: RecordedEpisode, legend: bool = True) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
-    if legend:
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=5, fontsize=7, frameon=False)
 
 
 def save_figure(episodes: list[RecordedEpisode], out: str | Path) -> Path:
@@ -68,19 +66,21 @@ def save_figure(episodes: list[RecordedEpisode], out: str | Path) -> Path:
     n = len(episodes)
     cols = min(n, 4)
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 6.0 * rows), squeeze=False, constrained_layout=True)
+    extents = [_floor_image(ep.metadata)[1] for ep in episodes]  # panels as tall as their maps: no empty bands
+    aspect = max((e[3] - e[2]) / (e[1] - e[0]) for e in extents)
+    height = rows * (4.6 * aspect + 1.3) + 0.4  # the axes are ~4.6 in wide; titles, axis labels, the legend
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, height), squeeze=False, constrained_layout=True)
     for ax, ep in zip(axes.flat, episodes):
-        draw(ax, ep, legend=n == 1)
+        draw(ax, ep)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    if n > 1:  # one legend for all panels, below them (each panel's title names its target)
-        seen: dict = {}
-        for ax in axes.flat[:n]:
-            for h, label in zip(*ax.get_legend_handles_labels()):
-                key = label if label in ("shortest path", "agent path", "end", "start") else "target object"
-                seen.setdefault(key, h)
-        fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=len(seen), fontsize=9,
-                   frameon=False)
+    seen: dict = {}  # one legend for all panels, below them (each panel's title names its target)
+    for ax in axes.flat[:n]:
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            key = label if label in ("shortest path", "agent path", "end", "start") or n == 1 else "target object"
+            seen.setdefault(key, h)
+    fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=len(seen), fontsize=9,
+               frameon=False)
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
