@@ -103,3 +103,4 @@ def test_no_network_fails_at_once_with_instructions(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "by hand" in err and "f3c4f35bc397aff4d5236e269efe3ff41f6d218e" in err
+    assert not (tmp_path / "d").exists()  # nothing downloaded: no empty folders left behind

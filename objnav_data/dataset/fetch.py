@@ -79,6 +79,7 @@ def fetch(name: str, dest: str | Path, base_url: str = ROBOTHOR_BASE_URL, timeou
         target = dest / entry.path
         if target.exists() and sha256_of(target) == entry.sha256:
             continue
+        made = [d for d in (target.parent, *target.parent.parents) if not d.exists()]
         target.parent.mkdir(parents=True, exist_ok=True)
         part = target.with_name(target.name + ".part")
         url = f"{base_url.rstrip('/')}/{entry.path}"
@@ -86,6 +87,9 @@ def fetch(name: str, dest: str | Path, base_url: str = ROBOTHOR_BASE_URL, timeou
             try:
                 _download(url, part, timeout)
             except (urllib.error.URLError, OSError) as exc:
+                for d in made:  # the folders made for this file, when it got nothing (a .part stays, to resume)
+                    if d.is_dir() and not any(d.iterdir()):
+                        d.rmdir()
                 raise _no_network(url, dest, exc) from None
             if sha256_of(part) == entry.sha256:
                 break
