@@ -49,3 +49,21 @@ def test_minari_loads_what_the_recording_holds(tmp_path, capsys):
     assert data_main(["export", str(rec), "--to", "minari", str(out), "--dataset-id", "objnav/test/rec-v0"]) == 2
     err = capsys.readouterr().err
     assert "exists" in err and err.count("\n") == 1
+
+
+def test_a_relative_datasets_root_and_a_failed_export(tmp_path, monkeypatch, capsys):
+    rec = tmp_path / "rec"
+    assert record_main(["--out", str(rec), "--episodes", "2", "--size", "16", "--max-steps", "20"]) == 0
+    monkeypatch.chdir(tmp_path)  # OUT relative to the working directory, as typed in a shell
+    assert data_main(["export", "rec", "--to", "minari", "out", "--dataset-id", "objnav/test/rel-v0"]) == 0
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "out"))
+    assert minari.load_dataset("objnav/test/rel-v0").total_episodes == 2
+
+    def full_disk(*args, **kwargs):
+        (tmp_path / "out" / "objnav" / "test" / "full-v0" / "data").mkdir(parents=True)  # what Minari made so far
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", full_disk)
+    assert data_main(["export", "rec", "--to", "minari", "out", "--dataset-id", "objnav/test/full-v0"]) == 1
+    assert "No space left" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "objnav" / "test" / "full-v0").exists()  # nothing half-written stays

@@ -12,6 +12,7 @@ keeps them. Frames are stored losslessly (no JPEG), in Minari's Arrow format.
 from __future__ import annotations
 
 import os
+import shutil
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
@@ -83,7 +84,7 @@ def export_minari(directory: str | Path, out: str | Path, dataset_id: str, progr
     except ImportError:
         raise ObjnavError("the Minari export needs the minari package: pip install 'objnav[minari]'") from None
     rec = Recording(directory)
-    out = Path(out)
+    out = Path(out).absolute()  # Minari joins a relative datasets root onto itself when it sizes the data
     if (out / dataset_id).exists():
         raise ObjnavError(f"{out / dataset_id}: exists; choose another --dataset-id or output directory")
     rows = [r for r in rec.index.to_pylist() if r["status"] == "complete" and r["steps"] > 0]
@@ -101,13 +102,17 @@ def export_minari(directory: str | Path, out: str | Path, dataset_id: str, progr
     observation_space, action_space = _spaces(meta)
     policies = sorted({r["policy"] for r in rows})
     out.mkdir(parents=True, exist_ok=True)
-    with _datasets_root(out), warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # Minari's advice to set a permalink, email and env spec
-        minari.create_dataset_from_buffers(
-            dataset_id, buffers, observation_space=observation_space, action_space=action_space,
-            algorithm_name=",".join(policies), author="objnav", data_format="arrow", jpeg_encoding=False,
-            description=f"objnav recording {rec.directory} ({meta['backend']} backend, reward "
-                        f"{meta['reward_scheme']}); complete episodes only; reward breakdown in infos")
+    try:
+        with _datasets_root(out), warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # Minari's advice to set a permalink, email and env spec
+            minari.create_dataset_from_buffers(
+                dataset_id, buffers, observation_space=observation_space, action_space=action_space,
+                algorithm_name=",".join(policies), author="objnav", data_format="arrow", jpeg_encoding=False,
+                description=f"objnav recording {rec.directory} ({meta['backend']} backend, reward "
+                            f"{meta['reward_scheme']}); complete episodes only; reward breakdown in infos")
+    except BaseException:  # a full disk, a kill: no half-written dataset left under the id
+        shutil.rmtree(out / dataset_id, ignore_errors=True)
+        raise
     return {"episodes": len(buffers), "skipped": len(rec.index) - len(buffers), "path": out / dataset_id,
             "problems": rec.problems}
 
