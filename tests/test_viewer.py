@@ -360,6 +360,28 @@ def test_web_viewer_screenshot_in_chromium(recordings, tmp_path):
     _check_screenshot(out)
 
 
+def test_serve_web_serves_every_episode_and_refuses_a_taken_port(recordings):
+    """Without a browser: a recording of several episodes is served (the data server outlived only
+    its first episode's stream, and the second episode's send failed with a traceback), and a
+    second viewer on the same ports stops at once with one line."""
+    web, grpc = _free_port(), _free_port()
+    cmd = [sys.executable, "-m", "viewers.cli", str(recordings / "expert"), "--serve-web", "--web-port", str(web),
+           "--grpc-port", str(grpc)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()  # printed once every episode was sent
+        assert line.startswith("serving 2 episodes: "), (line, proc.stderr.read() if proc.poll() is not None else "")
+        assert proc.poll() is None
+        with socket.create_connection(("127.0.0.1", grpc), timeout=5):
+            pass
+        second = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert second.returncode == 2 and second.stderr.count("\n") == 1
+        assert f"--web-port {web}: cannot serve on it" in second.stderr
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
 def test_demo_recordings_are_made_again_on_a_second_run(tmp_path, capsys):
     """`make demo` run twice: its own recordings from the first run are replaced, not refused."""
     from objnav_data.recording import Recording

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -51,6 +52,14 @@ def check_args(args: argparse.Namespace) -> None:
     for flag, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
         if not 1 <= port <= 65535:
             raise ObjnavError(f"{flag} must be a port from 1 to 65535, got {port}")
+    if args.serve_web and args.save is None:
+        for flag, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
+            with socket.socket() as probe:  # taken ports fail inside Rerun's threads, after the work
+                try:
+                    probe.bind(("0.0.0.0", port))
+                except OSError as exc:
+                    raise ObjnavError(f"{flag} {port}: cannot serve on it ({exc.strerror}; another objnav-view "
+                                      f"--serve-web?); pass another port") from None
     if args.save is not None:
         output_file(args.save, (".rrd",), "--save")
     if args.png is not None:
@@ -197,15 +206,20 @@ def main(argv: list[str] | None = None) -> int:
         elif args.serve_web:
             import rerun as rr
 
-            url = None
+            url = server = None
             for stream, bp, log in _streams(files, args.compare, summary):
                 if url is None:  # one data server; every episode is its own recording on it
-                    url = stream.serve_grpc(grpc_port=args.grpc_port, default_blueprint=bp)
+                    server = stream  # the server lives as long as its stream: kept until the process ends
+                    url = server.serve_grpc(grpc_port=args.grpc_port, default_blueprint=bp)
                     rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
                 else:
                     stream.connect_grpc(url, default_blueprint=bp)
                 log()
-                stream.flush()
+                try:
+                    stream.flush(timeout_sec=30)
+                except RuntimeError as exc:  # the data server did not take it (a port taken by another program)
+                    raise ObjnavError(f"--serve-web: the episodes could not be sent to the viewer's data server "
+                                      f"at {url} ({exc}); is --grpc-port {args.grpc_port} free?") from None
             print(f"serving {len(files)} episodes: http://127.0.0.1:{args.web_port}/?url={url}  (Ctrl-C to stop)",
                   flush=True)
             while True:
