@@ -277,6 +277,29 @@ def test_a_foreign_file_on_the_episode_topic_is_not_indexed(recordings, tmp_path
     assert any("no record or episode id" in p for p in problems)
 
 
+def test_a_copied_episode_file_is_named_and_read_once(recordings, tmp_path, capsys):
+    rec = copy_recording(recordings["none"], tmp_path / "rec")
+    original = sorted((rec / "episodes").glob("*.mcap"))[0]
+    copy = rec / "episodes" / "000000_a_copy.mcap"  # sorts first: the file named after its record still wins
+    shutil.copy(original, copy)
+    capsys.readouterr()
+    assert data_main(["verify", str(rec)]) == 1
+    out = capsys.readouterr().out
+    assert "duplicate" in out and "episodes/000000_a_copy.mcap" in out and f"as episodes/{original.name}" in out
+    assert "1 duplicate" in out and "remove one file of each copy" in out
+    r = Recording(rec)
+    assert r.index.num_rows == 3 and "000000_a_copy.mcap" not in " ".join(r.index.column("file").to_pylist())
+    assert any("(a copy)" in p for p in r.problems)
+    ids = [ep.record_id for ep in r.episodes(frames=False)]
+    assert len(ids) == len(set(ids)) == 3  # replay and the tables read it once
+    assert data_main(["repair", str(rec)]) == 1  # which file to drop is the user's call: both stay
+    said = capsys.readouterr()
+    assert "not mended: episodes/000000_a_copy.mcap" in said.err + said.out
+    assert copy.exists() and original.exists()
+    copy.unlink()
+    assert data_main(["verify", str(rec)]) == 0
+
+
 def test_old_files_without_crcs_still_read(recordings, tmp_path):
     """Files written before CRCs (zeros: "not available" in MCAP) read as before."""
     src = longest(recordings["none"])

@@ -24,6 +24,8 @@ def run(args: argparse.Namespace) -> int:
     for problem in problems:
         print(f"skipped: {problem}", file=sys.stderr)
     status = table.column("status").to_pylist()
+    copies = sum("(a copy)" in problem for problem in problems)
     print(f"{path}: {table.num_rows} episodes ({status.count('truncated')} truncated, {status.count('gaps')} with "
-          f"steps lost to damage, {len(problems)} unreadable files skipped)")
+          f"steps lost to damage, {len(problems) - copies} unreadable files skipped"
+          + (f", {copies} copies of other files left out)" if copies else ")"))
     return 0

@@ -9,7 +9,7 @@ from objnav_data.progress import Progress
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.repair import OK_STATES, FileState, verify
 
-STATES = ("complete", "repaired", "truncated", "damaged", "corrupt")
+STATES = ("complete", "repaired", "truncated", "damaged", "corrupt", "duplicate")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -33,9 +33,11 @@ def run(args: argparse.Namespace) -> int:
 
     states, index_ok = verify(args.directory, on_file)
     counts = {k: sum(1 for s in states if s.state == k) for k in STATES}
-    print(f"{len(states)} files: " + ", ".join(f"{counts[k]} {k}" for k in STATES)
+    print(f"{len(states)} files: " + ", ".join(f"{counts[k]} {k}" for k in STATES if k != "duplicate" or counts[k])
           + f"; index {'current' if index_ok else 'STALE'}")
     intact = all(s.state in OK_STATES for s in states) and not any(s.file.endswith(".part") for s in states)
-    if not intact or not index_ok:
+    if counts["duplicate"]:
+        print("remove one file of each copy named above (a copy is left out of the index and every read)")
+    if not index_ok or any(s.state not in (*OK_STATES, "duplicate") or s.file.endswith(".part") for s in states):
         print("run `objnav-data repair " + str(args.directory) + "` to mend what can be mended")
     return 0 if intact and index_ok else 1

@@ -332,7 +332,32 @@ def build_index(directory: str | Path, skip_bad: bool = True,
             problems.append(str(exc))
         if progress is not None:
             progress(k, len(files))
+    copies = duplicate_files({r["file"]: r["record_id"] for r in rows})
+    for copy, kept in copies.items():
+        problems.append(f"{directory / copy}: {duplicate_detail(kept)}")
+    rows = [r for r in rows if r["file"] not in copies]
     return index_table(rows, recording_id_of(directory)), problems
+
+
+def duplicate_files(record_ids: dict[str, str]) -> dict[str, str]:
+    """Files holding an episode that another file of the recording holds too (a copy, or a .part
+    beside its finished file): {file: the file kept for that episode}. The kept one is the file named
+    after the episode's record id, else the first by name; an episode is indexed and read once."""
+    by_record: dict[str, list[str]] = {}
+    for file, record_id in record_ids.items():
+        if record_id:
+            by_record.setdefault(record_id, []).append(file)
+    copies = {}
+    for record_id, files in by_record.items():
+        if len(files) > 1:
+            kept = min(files, key=lambda f: (Path(f).name != f"{record_id}.mcap",
+                                             Path(f).name != f".{record_id}.mcap.part", f))
+            copies.update({f: kept for f in files if f != kept})
+    return copies
+
+
+def duplicate_detail(kept: str) -> str:
+    return f"the same episode as {kept} (a copy); left out of the index and reads: remove one of the two"
 
 
 class Recording:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -23,7 +23,8 @@ import pyarrow.parquet as pq
 from objnav_data.recording import schema as rs
 from objnav_data.recording.mcap_scan import scan
 from objnav_data.recording.mcap_write import McapWriter
-from objnav_data.recording.reader import RecordedEpisode, RecordingError, build_index, episode_files, read_episode
+from objnav_data.recording.reader import (RecordedEpisode, RecordingError, build_index, duplicate_detail,
+                                          duplicate_files, episode_files, read_episode, read_header)
 from objnav_data.recording.schema import SCHEMA_CLASSES, schema_data, summary_message, write_index
 
 OK_STATES = ("complete", "repaired")
@@ -32,7 +33,7 @@ OK_STATES = ("complete", "repaired")
 @dataclass(frozen=True)
 class FileState:
     file: str
-    state: str  # complete | repaired | truncated | damaged | corrupt
+    state: str  # complete | repaired | truncated | damaged | corrupt | duplicate
     steps: int  # whole step records readable (observations, the last one included)
     detail: str = ""
 
@@ -86,10 +87,16 @@ def verify(directory: str | Path, on_file: Callable[[FileState, int, int], None]
     `on_file(state, k, n)` is called as each file is checked (the k-th of n), for progress."""
     directory = Path(directory)
     files = episode_files(directory)
-    states = []
-    for k, p in enumerate(files, 1):
-        state = file_state(p, directory)
+    states, record_ids = [], {}
+    for p in files:  # every file read first: a copy is told by the episode it holds
+        state, ep = _read_state(p, directory)
         states.append(state)
+        if ep is not None and state.state in OK_STATES:
+            record_ids[state.file] = ep.metadata.get("record_id", "")
+    copies = duplicate_files(record_ids)
+    for k, state in enumerate(states, 1):
+        if state.file in copies:
+            state = states[k - 1] = replace(state, state="duplicate", detail=duplicate_detail(copies[state.file]))
         if on_file is not None:
             on_file(state, k, len(files))
     path = directory / "index.parquet"
@@ -203,4 +210,11 @@ def repair(directory: str | Path) -> RepairReport:
         tmp.unlink(missing_ok=True)
     table, _ = build_index(directory)
     write_index(directory, table.to_pylist())
+    record_ids = {}
+    for path in episode_files(directory):  # copies are not mended: which one to drop is the user's call
+        try:
+            record_ids[str(path.relative_to(directory))] = read_header(path)[0]["record_id"]
+        except (RecordingError, KeyError):
+            continue
+    report.left += [f"{copy}: {duplicate_detail(kept)}" for copy, kept in duplicate_files(record_ids).items()]
     return report
