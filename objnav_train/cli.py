@@ -79,6 +79,9 @@ def config_from_args(args) -> tuple[TrainConfig, bool]:
         given.append(("replay.recordings", list(args.recordings), "DIR"))
     if not args.resume:
         return with_settings(load_config(args.config) if args.config else TrainConfig(), args.set, given), False
+    if args.out is not None and Path(args.out).resolve() != args.resume.resolve():
+        raise ObjnavError(f"--resume {args.resume} with --out {args.out}: a resumed run stays in its own directory; "
+                          "leave --out out")
     saved = args.resume / "config.yaml"
     if not saved.is_file():
         raise ObjnavError(f"--resume {args.resume}: no config.yaml (not a training run directory?)")

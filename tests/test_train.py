@@ -66,6 +66,8 @@ def test_short_run_writes_a_run_directory(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "env.reward.scheme ('explore-till-seen-count' in the run, 'sparse' given)" in err and "steps (96" in err
     assert train_main(["--resume", str(run), "--steps", "96"]) == 0  # the run's own settings: it continues
+    assert train_main(["--resume", str(run), "--out", str(tmp_path / "elsewhere")]) == 2
+    assert "a resumed run stays in its own directory" in capsys.readouterr().err
     assert train_main(["eval", str(run), "--episodes", "2", "--record", str(rec)]) == 2
     assert "--record " + str(rec) + ": already holds a recording" in capsys.readouterr().err
     assert (run / "checkpoints" / "latest.pt").read_bytes() == before
