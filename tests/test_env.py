@@ -147,3 +147,19 @@ def test_bad_env_options_are_clear():
         make_env(widht=32)
     with pytest.raises(ObjnavError, match="unknown target type"):
         make_env(**SMALL, targets=("Banana",))
+
+
+def test_actions_outside_the_space_and_bad_reset_options_are_refused():
+    env = make_env(**SMALL)
+    env.reset(seed=0)
+    for bad in (6, -1, 2.5, "MoveAhead", None, np.array([1])):  # -1 used to be Stop, 2.5 MoveAhead's neighbour
+        with pytest.raises(ObjnavError, match=r"is not in Discrete\(6\): give an integer from 0 to 5"):
+            env.step(bad)
+    assert env.t == 0  # nothing was taken
+    for action in (np.int64(1), np.array(2), 3):  # what vector envs and users pass
+        env.step(action)
+    assert env.t == 3
+    with pytest.raises(ObjnavError, match="episode_index='x': must be a whole number"):
+        env.reset(options={"episode_index": "x"})
+    with pytest.raises(ObjnavError, match="noise_seed=-5: must be a whole number of at least 0"):
+        env.reset(options={"noise_seed": -5})

@@ -72,7 +72,7 @@ class ObjectNavEnv(gym.Env):
             except KeyError:
                 raise ObjnavError(f"no episode {options['episode_id']!r} in this environment's episode set") from None
         if options and "episode_index" in options:
-            return int(options["episode_index"]) % len(self.episodes)
+            return _whole(options["episode_index"], "episode_index") % len(self.episodes)
         if self.config.order == "sequential":
             k = self._order_pos % len(self.episodes)
             self._order_pos += 1
@@ -95,7 +95,7 @@ class ObjectNavEnv(gym.Env):
         self.episode, self.difficulty = ep, self.episodes.difficulty[k]
         if self.controller.last_event.metadata["sceneName"] != ep.scene:
             self.controller.reset(ep.scene)
-        self.noise_seed = int(options["noise_seed"]) if options and "noise_seed" in options \
+        self.noise_seed = _whole(options["noise_seed"], "noise_seed", 0) if options and "noise_seed" in options \
             else int(self.np_random.integers(2**31 - 1))
         if hasattr(self.controller, "set_noise_seed"):  # the embedded simulator's noise, for re-simulation
             self.controller.set_noise_seed(self.noise_seed)
@@ -162,7 +162,9 @@ class ObjectNavEnv(gym.Env):
     def step(self, action):
         if self.terminated or self.truncated:
             raise ObjnavError("step() after the episode ended: call reset()")
-        name = self.action_names[int(action)]
+        if not isinstance(action, (int, np.integer)) or not 0 <= action < len(self.action_names):
+            action = _action_index(action, len(self.action_names))  # 0-d arrays; the rest is refused
+        name = self.action_names[action]
         stop = name == "Stop"
         if not stop:  # Stop moves nothing: its view is the last one
             self._event = self.controller.step(action=name)
@@ -318,3 +320,19 @@ def robothor_env(**overrides) -> ObjectNavEnv:
         raise ObjnavError("ObjNav/RoboTHOR-v0 needs dataset_dir: fetch with `objnav-data fetch robothor-2021`")
     defaults = dict(sim="thor", dataset_dir=str(dataset), split="val", width=640, height=480)
     return make_env(**{**defaults, **overrides})
+
+
+def _action_index(action, n: int) -> int:
+    """An action of Discrete(n) as an int; anything else (a float, -1, n) is refused, not cast or wrapped."""
+    a = np.asarray(action)
+    if a.shape != () or not np.issubdtype(a.dtype, np.integer) or not 0 <= int(a) < n:
+        raise ObjnavError(f"action {action!r} is not in Discrete({n}): give an integer from 0 to {n - 1}")
+    return int(a)
+
+
+def _whole(value, name: str, low: int | None = None) -> int:
+    """A reset option that must be a whole number (at least `low`)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or (low is not None and value < low):
+        raise ObjnavError(f"reset option {name}={value!r}: must be a whole number"
+                          + (f" of at least {low}" if low is not None else ""))
+    return int(value)
