@@ -2,11 +2,13 @@
 and the same episodes as its envs stepped one by one; exact resume of training on it."""
 
 import numpy as np
+import pytest
 import torch
 
 from objnav_data.env import EnvConfig, make_env
 from objnav_data.env.objectnav_env import episode_set_for
 from objnav_data.env.vector import BatchedVectorEnv, batch_infos, make_vector_env
+from objnav_data.errors import ObjnavError
 
 CFG = EnvConfig(split="val", width=32, height=32, procedural_scenes=2, episodes_per_scene=12, max_steps=12)
 
@@ -40,6 +42,11 @@ def test_vector_contract_and_same_step_autoreset():
         else:
             assert "final_obs" not in infos
     assert ended > 3
+    steps = [e.t for e in env.envs]
+    for bad in (np.zeros(2, int), np.zeros(4, int), np.array([0, 1, 9]), np.zeros(3), np.zeros((3, 1), int)):
+        with pytest.raises(ObjnavError, match=r"need one integer from 0 to 5 for each of the 3 envs"):
+            env.step(bad)
+    assert [e.t for e in env.envs] == steps  # checked before any env moved
     env.close()
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium.vector.utils import batch_space
 
 from objnav_data.env.config import EnvConfig
+from objnav_data.errors import ObjnavError
 from objnav_data.env.objectnav_env import EnvFactory, ObjectNavEnv, episode_set_for, make_env
 
 MODES = ("in_process", "processes")
@@ -105,6 +106,12 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         return [autoreset_step(env, actions[i]) for i, env in enumerate(self.envs)]
 
     def step(self, actions):
+        actions = np.asarray(actions)  # checked whole first: a bad one must not leave some envs stepped
+        n_actions = self.single_action_space.n
+        if actions.shape != (self.num_envs,) or not np.issubdtype(actions.dtype, np.integer) \
+                or (self.num_envs and not 0 <= actions.min() <= actions.max() < n_actions):
+            raise ObjnavError(f"actions {actions.tolist()!r}: need one integer from 0 to {n_actions - 1} for each "
+                              f"of the {self.num_envs} envs (shape ({self.num_envs},))")
         infos, finals = [], []
         final_obs = None
         for i, (obs, r, term, trunc, info, final) in enumerate(self._step_all(actions)):
