@@ -141,6 +141,8 @@ def test_index_filters_and_random_access(raw_recording):
     hard = rec.select(difficulty="hard")  # a dictionary column: filtered by its values, unknown ones match nothing
     assert hard.num_rows == rec.index.column("difficulty").to_pylist().count("hard")
     assert rec.select(difficulty=["hard", "extreme"]).num_rows == hard.num_rows and not rec.select(difficulty="x").num_rows
+    with pytest.raises(RecordingError, match=r"select\(split=5\): split takes string values"):
+        rec.select(split=5)
     rid = rec.index.column("record_id")[3].as_py()
     assert rec.episode(rid).record_id == rid
     eid = rec.index.column("episode_id")[3].as_py()

@@ -405,7 +405,11 @@ class Recording:
             kind = table.schema.field(name).type
             if pa.types.is_dictionary(kind):  # difficulty: any string filters it (one not in it matches nothing)
                 kind = kind.value_type
-            table = table.filter(pc.is_in(table.column(name), value_set=pa.array(list(values), kind)))
+            try:
+                value_set = pa.array(list(values), kind)
+            except (pa.ArrowInvalid, pa.ArrowTypeError):
+                raise RecordingError(f"select({name}={value!r}): {name} takes {kind} values") from None
+            table = table.filter(pc.is_in(table.column(name), value_set=value_set))
         return table
 
     def episodes(self, frames: bool = True, **filters) -> Iterator[RecordedEpisode]:
