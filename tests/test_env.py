@@ -163,3 +163,10 @@ def test_actions_outside_the_space_and_bad_reset_options_are_refused():
         env.reset(options={"episode_index": "x"})
     with pytest.raises(ObjnavError, match="noise_seed=-5: must be a whole number of at least 0"):
         env.reset(options={"noise_seed": -5})
+
+
+def test_a_difficulty_filter_on_the_test_split_says_why_nothing_matches(robothor_dir):
+    from objnav_data.env.episode_set import EpisodeFilter, dataset_episode_set
+
+    with pytest.raises(ObjnavError, match="carry no shortest path lengths .* leave the difficulty filter out"):
+        dataset_episode_set(robothor_dir, "test", EpisodeFilter(difficulties=("hard",)))

@@ -55,6 +55,9 @@ def _with_difficulty(episodes: list[Episode], flt: EpisodeFilter, where: str) ->
             if (not flt.scenes or e.scene in flt.scenes)
             and (not flt.targets or e.object_type in flt.targets)
             and (not flt.difficulties or diff[i] in flt.difficulties)]
+    if not keep and flt.difficulties and episodes and diff[0] is None:
+        raise ObjnavError(f"{where}: its episodes carry no shortest path lengths (the challenge's test split), so "
+                          "they have no difficulty; leave the difficulty filter out")
     if not keep:
         raise ObjnavError(f"{where}: no episode matches scenes={list(flt.scenes)} targets={list(flt.targets)} "
                           f"difficulties={list(flt.difficulties)}")
