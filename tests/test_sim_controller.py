@@ -39,6 +39,22 @@ def test_event_contract(ctrl):
         assert t == o["objectType"] and all(v[0] in "+-" and len(v.split(".")[1]) == 2 for v in (x, y, z))
         assert isinstance(o["visible"], bool) and isinstance(o["distance"], float)
     assert e.depth_frame is None and ctrl.last_event is e
+    assert (e.screen_width, e.screen_height) == (96, 96)
+
+
+def test_event_attributes_match_ai2thors_for_images_not_rendered(ctrl):
+    """Programs test `event.instance_segmentation_frame is not None` and the like: every attribute
+    ai2thor.server.Event sets up, with the value it has when that image was not asked for."""
+    server = pytest.importorskip("ai2thor.server")
+    meta = {"screenWidth": 96, "screenHeight": 96, "objects": [], "agent": {}}
+    real = server.Event(meta)
+    ours = ctrl.step("Pass")
+    for name, value in vars(real).items():
+        if name in ("metadata", "frame", "depth_frame", "events", "screen_width", "screen_height"):
+            continue
+        assert hasattr(ours, name), name
+        got = getattr(ours, name)
+        assert (got is None) if value is None else (type(value)(got) == value), (name, got, value)
 
 
 def test_dict_form_and_context_manager():

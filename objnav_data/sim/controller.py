@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from types import MappingProxyType
 
 import numba
 import numpy as np
@@ -64,6 +65,17 @@ class Event:
     first read: most events of a reset (the scene's Initialize, a reachability query) are never
     looked at, and their frames cost nothing."""
 
+    # what ai2thor.server.Event holds when those images were not asked for (the embedded renderer
+    # makes RGB and depth only, and refuses the flags that ask for more): None, or empty and read-only
+    normals_frame = flow_frame = None
+    instance_segmentation_frame = semantic_segmentation_frame = None
+    instance_detections2D = None
+    instance_masks = class_masks = class_detections2D = MappingProxyType({})
+    color_to_object_id = object_id_to_color = MappingProxyType({})
+    third_party_camera_frames = third_party_depth_frames = third_party_normals_frames = ()
+    third_party_flows_frames = third_party_instance_masks = third_party_class_masks = ()
+    third_party_semantic_segmentation_frames = third_party_instance_segmentation_frames = ()
+
     def __init__(self, metadata: dict, frame: np.ndarray | None = None, depth_frame: np.ndarray | None = None,
                  render=None) -> None:
         self.metadata = metadata
@@ -82,6 +94,14 @@ class Event:
     @property
     def depth_frame(self) -> np.ndarray | None:
         return self._get()[1]
+
+    @property
+    def screen_width(self) -> int:
+        return self.metadata["screenWidth"]
+
+    @property
+    def screen_height(self) -> int:
+        return self.metadata["screenHeight"]
 
     @property
     def cv2img(self) -> np.ndarray:
