@@ -88,3 +88,8 @@ def test_out_writes_csv_and_parquet(tmp_path, capsys):
     assert sum(table.column("total").to_pylist()) == 24
     csv = (tmp_path / "o" / "splits_train.csv").read_text().splitlines()
     assert csv[0].startswith("difficulty,AlarmClock") and len(csv) == 4
+    per_episode = pq.read_table(tmp_path / "o" / "splits_train_episodes.parquet").to_pylist()  # each one's split
+    assert [r["episode_id"] for r in per_episode] == [e["id"] for e in eps]
+    counts = {d: sum(r["difficulty"] == d for r in per_episode) for d in ("easy", "medium", "hard")}
+    assert counts == {row["difficulty"]: row["total"] for row in table.to_pylist()}
+    assert all((r["difficulty"] == "easy") == (r["shortest_path_length"] < 5) for r in per_episode)  # p20 of 0..23

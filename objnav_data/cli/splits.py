@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from objnav_data.dataset.difficulty import count_table, counts_as_table, target_counts, thresholds, assign
@@ -26,6 +27,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+ASSIGNMENT_SCHEMA = pa.schema([("episode_id", pa.string()), ("scene", pa.string()), ("object_type", pa.string()),
+                               ("shortest_path_length", pa.float64()), ("difficulty", pa.string())])
+
+
 def analyse(dataset_dir: Path, split: str) -> dict:
     """The report as a JSON-ready dict (thresholds and counts are None without path lengths)."""
     n_files = len(split_files(dataset_dir, split))
@@ -36,11 +41,17 @@ def analyse(dataset_dir: Path, split: str) -> dict:
     targets = [e.object_type for e in episodes]
     report: dict = {"split": split, "episodes": len(episodes), "files": n_files,
                     "targets": target_counts(targets), "thresholds": None, "counts": None}
+    difficulty = [None] * len(episodes)
     if all(e.shortest_path_length is not None for e in episodes):
         lengths = np.array([e.shortest_path_length for e in episodes])
         t = thresholds(lengths)
         report["thresholds"] = {"p20": t.p20, "p60": t.p60}
-        report["counts"] = count_table(targets, assign(lengths, t))
+        codes = assign(lengths, t)
+        report["counts"] = count_table(targets, codes)
+        difficulty = [DIFFICULTIES[c] for c in codes]
+    report["assignment"] = [{"episode_id": e.id, "scene": e.scene, "object_type": e.object_type,
+                             "shortest_path_length": e.shortest_path_length, "difficulty": d}
+                            for e, d in zip(episodes, difficulty)]  # per episode, for --out
     return report
 
 
@@ -70,8 +81,6 @@ def write_tables(report: dict, out: Path) -> list[Path]:
     if report["counts"] is None:
         rows = [{"target": t, "episodes": n} for t, n in report["targets"].items()]
         header = ["target", "episodes"]
-        import pyarrow as pa
-
         table = pa.Table.from_pylist(rows)
     else:
         table = counts_as_table(report["counts"])
@@ -82,7 +91,9 @@ def write_tables(report: dict, out: Path) -> list[Path]:
         writer.writeheader()
         writer.writerows(rows)
     pq.write_table(table, stem.with_suffix(".parquet"))
-    return [stem.with_suffix(".csv"), stem.with_suffix(".parquet")]
+    episodes = out / f"splits_{report['split']}_episodes.parquet"  # each episode's difficulty, to join or filter on
+    pq.write_table(pa.Table.from_pylist(report["assignment"], schema=ASSIGNMENT_SCHEMA), episodes)
+    return [stem.with_suffix(".csv"), stem.with_suffix(".parquet"), episodes]
 
 
 def run(args: argparse.Namespace) -> int:
