@@ -57,11 +57,14 @@ class ReplayFiles:
     skipped: int  # truncated episodes left out
 
 
+BATCH_FIELDS = ("width", "height", "depth", "n_actions")  # recordings trained on together must agree on these
+
+
 def replay_files(directories: list[str] | tuple[str, ...]) -> ReplayFiles:
     """Complete episodes of the given recording directories (truncated ones are left out)."""
     if not directories:
         raise ObjnavError("--source replay needs one or more recording directories: objnav-train --source replay DIR")
-    files, steps, skipped, policies = [], 0, 0, set()
+    files, steps, skipped, policies, firsts = [], 0, 0, set(), []
     for d in directories:
         rec = Recording(d)
         index = rec.index
@@ -71,14 +74,22 @@ def replay_files(directories: list[str] | tuple[str, ...]) -> ReplayFiles:
                 continue
             if row["steps"] < 1:
                 continue
+            if not firsts or firsts[-1][0] != d:
+                firsts.append((d, rec.directory / row["file"]))
             files.append(rec.directory / row["file"])
             steps += int(row["steps"])
             policies.add(row["policy"])
     if not files:
         raise ObjnavError(f"{', '.join(map(str, directories))}: no complete episodes to train from; "
                           "record some with objnav-record or objnav-train --record")
-    meta, _, _ = read_header(files[0], check=False)
-    return ReplayFiles(tuple(files), steps, meta.get("env_config") or {}, tuple(sorted(policies)), skipped)
+    configs = [(d, read_header(f, check=False)[0].get("env_config") or {}) for d, f in firsts]
+    for d, cfg in configs[1:]:  # what one batch and one agent need alike, checked before any work
+        for key in BATCH_FIELDS:
+            if cfg.get(key) != configs[0][1].get(key):
+                raise ObjnavError(f"{d}: recorded with {key} {cfg.get(key)!r}, {configs[0][0]} with "
+                                  f"{configs[0][1].get(key)!r}; train on recordings that agree on "
+                                  f"{', '.join(BATCH_FIELDS)}")
+    return ReplayFiles(tuple(files), steps, configs[0][1], tuple(sorted(policies)), skipped)
 
 
 def features_dir(recording: Path, model: str) -> Path:

@@ -1,6 +1,7 @@
 """Training from recordings: packing, inflection weights, the stream, BC, PPO with recorded
 log-probs, stored encoder features, exact resume and bad inputs."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -215,3 +216,9 @@ def test_replay_bad_inputs_exit_2(expert_rec, tmp_path, capsys):
                            "--out", str(tmp_path / "r")]) == 2
         assert said in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+    other = tmp_path / "other"  # frames of another size: refused before the run starts, not in its first batch
+    record(replace(_record_cfg(other, episodes=1, max_steps=20, seed=1), env=EnvConfig(
+        split="train", width=16, height=16, procedural_scenes=1, max_steps=20)))
+    assert train_main(["--source", "replay", str(expert_rec), str(other), "--objective", "bc",
+                       "--out", str(tmp_path / "r")]) == 2
+    assert "recorded with width 16" in capsys.readouterr().err and not (tmp_path / "r").exists()
