@@ -300,6 +300,29 @@ def test_a_copied_episode_file_is_named_and_read_once(recordings, tmp_path, caps
     assert data_main(["verify", str(rec)]) == 0
 
 
+def test_repair_and_index_wait_for_the_recorder(recordings, tmp_path, capsys):
+    """While a recorder holds the recording (its .part files are episodes in flight), repair and
+    index refuse at once in one line, and verify says why it sees .part files."""
+    from objnav_data.recording.lock import WriterLock
+
+    rec = copy_recording(recordings["none"], tmp_path / "rec")
+    before = (rec / "index.parquet").read_bytes()
+    recorder = WriterLock(rec, "objnav-record (a test)")
+    try:
+        capsys.readouterr()
+        for command in ("repair", "index"):
+            assert data_main([command, str(rec)]) == 2
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and "objnav-record (a test)" in err and "is writing this recording" in err
+        assert (rec / "index.parquet").read_bytes() == before
+        data_main(["verify", str(rec)])
+        assert "is writing this recording: its .part files are episodes in flight" in capsys.readouterr().out
+    finally:
+        recorder.release()
+    assert data_main(["repair", str(rec)]) == 0 and data_main(["index", str(rec)]) == 0
+    WriterLock(rec, "a recorder after them").release()  # repair and index let the lock go again
+
+
 def test_old_files_without_crcs_still_read(recordings, tmp_path):
     """Files written before CRCs (zeros: "not available" in MCAP) read as before."""
     src = longest(recordings["none"])

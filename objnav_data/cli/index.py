@@ -8,6 +8,7 @@ from pathlib import Path
 
 from objnav_data.progress import Progress
 from objnav_data.recording.schema import write_index
+from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.reader import Recording, build_index
 
 
@@ -19,8 +20,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     Recording(args.directory)  # checks it is a recording directory
-    table, problems = build_index(args.directory, progress=Progress("indexing"))
-    path = write_index(args.directory, table.to_pylist())
+    lock = WriterLock(args.directory, "objnav-data index", "its recorder rewrites the index itself as it goes "
+                                                           "and when it finishes")
+    try:
+        table, problems = build_index(args.directory, progress=Progress("indexing"))
+        path = write_index(args.directory, table.to_pylist())
+    finally:
+        lock.release()
     for problem in problems:
         print(f"skipped: {problem}", file=sys.stderr)
     status = table.column("status").to_pylist()

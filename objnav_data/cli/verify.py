@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from objnav_data.progress import Progress
+from objnav_data.recording.lock import writer_of
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.repair import OK_STATES, FileState, verify
 
@@ -31,11 +32,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"{s.state:<9} {s.steps:>5} steps  {s.file}" + (f"  ({s.detail})" if s.detail else ""), flush=True)
         progress(k, n)
 
+    writing = writer_of(args.directory)
     states, index_ok = verify(args.directory, on_file)
     counts = {k: sum(1 for s in states if s.state == k) for k in STATES}
     print(f"{len(states)} files: " + ", ".join(f"{counts[k]} {k}" for k in STATES if k != "duplicate" or counts[k])
           + f"; index {'current' if index_ok else 'STALE'}")
     intact = all(s.state in OK_STATES for s in states) and not any(s.file.endswith(".part") for s in states)
+    if writing:
+        print(f"{writing} is writing this recording: its .part files are episodes in flight and the index "
+              "is rewritten as it goes; verify again once it has finished")
     if counts["duplicate"]:
         print("remove one file of each copy named above (a copy is left out of the index and every read)")
     if not index_ok or any(s.state not in (*OK_STATES, "duplicate") or s.file.endswith(".part") for s in states):

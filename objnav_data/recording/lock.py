@@ -19,7 +19,8 @@ LOCK_NAME = ".writer.lock"
 class WriterLock:
     """Held from construction until `release()`."""
 
-    def __init__(self, directory: str | Path, what: str) -> None:
+    def __init__(self, directory: str | Path, what: str,
+                 fix: str = "wait for it to finish or record into another directory") -> None:
         self.path = Path(directory) / LOCK_NAME
         self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -28,8 +29,7 @@ class WriterLock:
             holder = os.pread(self._fd, 300, 0).decode(errors="replace").strip() or "another process"
             os.close(self._fd)
             self._fd = None
-            raise ObjnavError(f"{Path(directory)}: {holder} is writing this recording; wait for it to finish or "
-                              "record into another directory") from None
+            raise ObjnavError(f"{Path(directory)}: {holder} is writing this recording; {fix}") from None
         os.ftruncate(self._fd, 0)
         os.pwrite(self._fd, f"{what} (pid {os.getpid()} on {socket.gethostname()})".encode(), 0)
 
@@ -38,3 +38,20 @@ class WriterLock:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = None
+
+
+def writer_of(directory: str | Path) -> str | None:
+    """Who holds the recording's writer lock now (None: nobody), without taking it for long."""
+    path = Path(directory) / LOCK_NAME
+    if not path.exists():
+        return None
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return os.pread(fd, 300, 0).decode(errors="replace").strip() or "another process"
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
