@@ -89,6 +89,8 @@ CASES = [  # (program, arguments with {w} the work directory, {f} an episode fil
     ("objnav-view", "{w}/rec --png {w}/x.xyz"), ("objnav-view", "{w}/rec --png {w}/afile/x.png"),
     ("objnav-view", "{w}/adir --overview --png {w}/o.png"),
     ("objnav-view", "{w}/rec --difficulty extreme --png {w}/d.png"),
+    ("objnav-view", "{w}/rec/episodes --png {w}/e.png"), ("objnav-data", "verify {w}/rec/episodes"),
+    ("objnav-view", "{w}/x.rrd --png {w}/r.png"),
 ]
 
 
@@ -100,6 +102,7 @@ def work(tmp_path_factory) -> tuple[Path, Path]:
     for name, text in YAML.items():
         (w / name).write_text(text)
     (w / "fake.pt").write_text("not torch")
+    (w / "x.rrd").write_bytes(b"RRF2" + bytes(64))  # a Rerun file given where an episode is wanted
     (w / "run").mkdir()
     (w / "run" / "metrics.parquet").write_text("garbage")
     (w / "run2" / "checkpoints").mkdir(parents=True)
@@ -168,3 +171,11 @@ def test_a_full_disk_while_recording_is_one_line_and_keeps_finished_episodes(tmp
     assert rc == 1 and len(err) == 1 and "No space left on device" in err[0] and "Traceback" not in err[0]
     done = sorted((out / "episodes").glob("*.mcap"))
     assert done and all(read_episode(p, frames=False).integrity == "complete" for p in done)
+
+
+def test_near_misses_say_what_to_pass(work):
+    w, _ = work
+    rc, lines = _run("objnav-view", [str(w / "rec" / "episodes"), "--png", str(w / "e.png")])
+    assert rc == 2 and lines[0].endswith(f"the episode folder of the recording {w / 'rec'}; pass the recording itself")
+    rc, lines = _run("objnav-view", [str(w / "x.rrd"), "--png", str(w / "r.png")])
+    assert rc == 2 and lines[0].endswith(f"a Rerun recording, not an episode file; open it with `rerun {w / 'x.rrd'}`")

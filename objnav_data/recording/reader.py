@@ -165,6 +165,9 @@ def read_episode(path: str | Path, frames: bool = True, salvage: bool = False,
         with scan(path, check_crc=check_crc) as s:
             ep = _decode(path, s, frames)
     except NotMcap as exc:
+        if path.suffix == ".rrd":
+            raise RecordingError(f"{path}: a Rerun recording, not an episode file; open it with "
+                                 f"`rerun {path}`") from None
         raise RecordingError(f"{path}: not an MCAP file ({exc}); check the path or run `objnav-data verify` "
                              "on the recording") from None
     except DecodeError as exc:
@@ -366,6 +369,9 @@ class Recording:
     def __init__(self, directory: str | Path) -> None:
         self.directory = Path(directory)
         if not (self.directory / "episodes").is_dir():
+            if self.directory.name == "episodes" and (self.directory.parent / "recording.json").exists():
+                raise RecordingError(f"{self.directory}: the episode folder of the recording {self.directory.parent}; "
+                                     "pass the recording itself")
             raise RecordingError(f"{self.directory}: not a recording directory (no episodes/); "
                                  "make one with objnav-record --out DIR")
         self.problems: list[str] = []
