@@ -121,20 +121,16 @@ def run_train(argv: list[str]) -> int:
         raise ObjnavError(f"--until-update {args.until_update}: must be at least 1")
     cfg, resume = config_from_args(args)
     output_dir(cfg.out, "--out")
+    explicit = ()
     if not resume:
         refuse_existing_run(Path(cfg.out))
-        if cfg.source == "replay":
-            from .replay import replay_files
-            from .replay_sampler import refuse_overridden
-
-            given = [key for key, _, _ in flag_values(TrainConfig, args, FLAGS)]
-            given += [item.partition("=")[0] for item in args.set]
-            refuse_overridden(given, cfg, replay_files(cfg.replay.recordings))
+        explicit = tuple(key for key, _, _ in flag_values(TrainConfig, args, FLAGS)) + \
+            tuple(item.partition("=")[0] for item in args.set)
     if cfg.record:
         output_dir(cfg.record, "--record")
         if not resume:
             refuse_existing(Path(cfg.record), "--record")
-    result = train(cfg, resume=resume, until_update=args.until_update)
+    result = train(cfg, resume=resume, until_update=args.until_update, explicit=explicit)
     unit = "recorded steps" if cfg.source == "replay" else "env steps"
     print(f"done: {result['updates']} updates, {result['env_steps']} {unit} -> {cfg.out} "
           f"(metrics.parquet, checkpoints/, objnav-train plot {cfg.out})")

@@ -31,25 +31,16 @@ RECORDED_ENV_FIELDS = ("sim", "procedural_scenes", "episodes_per_scene", "width"
                        "rotate_step_degrees")
 
 
-def replay_config(cfg: TrainConfig, data: ReplayFiles) -> TrainConfig:
-    """The run's env fields (for validation and eval) from what the recordings were made with."""
+def replay_config(cfg: TrainConfig, data: ReplayFiles, explicit: tuple[str, ...] = ()) -> TrainConfig:
+    """The run's env fields (for validation and eval) from what the recordings were made with.
+
+    `explicit`: the dotted keys the user set (flags, `--set`); one the recordings decide otherwise
+    is refused, as taking the recorded value would drop it without a word."""
     recorded = data.env_config
     if not recorded:
         return cfg
-    values = {k: recorded[k] for k in RECORDED_ENV_FIELDS if k in recorded}
-    if cfg.env.dataset_dir is None and recorded.get("dataset_dir"):
-        if not Path(recorded["dataset_dir"]).exists():
-            raise ObjnavError(f"the recordings were made on {recorded['dataset_dir']}, which is not here; pass "
-                              "--dataset-dir DIR for validation")
-        values["dataset_dir"] = recorded["dataset_dir"]
-    return replace(cfg, env=env_config(**{**config_dict(cfg.env), **values}))
-
-
-def refuse_overridden(given: list[str], cfg: TrainConfig, data: ReplayFiles) -> None:
-    """Env settings given on the command line (dotted keys) that the recordings decide otherwise are
-    refused: the run takes them from the recordings, so a given one would be dropped without a word."""
-    recorded, asked = data.env_config, to_dict(cfg.env)
-    for key in given:
+    asked = to_dict(cfg.env)
+    for key in explicit:
         path = key.split(".")[1:] if key.startswith("env.") else []
         if not path or path[0] not in RECORDED_ENV_FIELDS or path[0] not in recorded:
             continue
@@ -60,6 +51,13 @@ def refuse_overridden(given: list[str], cfg: TrainConfig, data: ReplayFiles) -> 
         if was is not None and was != now:
             raise ObjnavError(f"{key} {now!r}: the recordings were made with {was!r}, and replay takes {path[0]} from "
                               "them (validation and eval run as they were recorded); leave it out")
+    values = {k: recorded[k] for k in RECORDED_ENV_FIELDS if k in recorded}
+    if cfg.env.dataset_dir is None and recorded.get("dataset_dir"):
+        if not Path(recorded["dataset_dir"]).exists():
+            raise ObjnavError(f"the recordings were made on {recorded['dataset_dir']}, which is not here; pass "
+                              "--dataset-dir DIR for validation")
+        values["dataset_dir"] = recorded["dataset_dir"]
+    return replace(cfg, env=env_config(**{**config_dict(cfg.env), **values}))
 
 
 def check_replay(cfg: TrainConfig, data: ReplayFiles, agent: ObjectNavAgent) -> None:

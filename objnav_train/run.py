@@ -38,15 +38,17 @@ def seeded_agent(cfg: TrainConfig):
     return make_agent(cfg.model, cfg.env.n_actions, 2 if cfg.env.reward.intrinsic else 1)
 
 
-def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int | None = None) -> dict:
+def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int | None = None,
+          explicit: tuple[str, ...] = ()) -> dict:
     """Train as `cfg` says (resume from `cfg.out`'s latest checkpoint); the counters and metric rows.
 
     `until_update` ends this call after that update, checkpointed, as a kill would, so a long run
-    can be done in pieces (`--resume` continues it exactly)."""
+    can be done in pieces (`--resume` continues it exactly). `explicit`: the config keys the user
+    set, which replay refuses to replace with the recordings' values (`replay_config`)."""
     data = None
     if cfg.source == "replay":  # the env fields (frame size, scenes...) come from the recordings
         data = replay_files(cfg.replay.recordings)
-        cfg = replay_config(cfg, data)
+        cfg = replay_config(cfg, data, explicit)
     run = Path(cfg.out)
     torch.set_num_threads(cfg.threads)
     torch.use_deterministic_algorithms(True)

@@ -9,7 +9,7 @@ from pathlib import Path
 from objnav_data.progress import Progress
 from objnav_data.recording.schema import write_index
 from objnav_data.recording.lock import WriterLock
-from objnav_data.recording.reader import Recording, build_index
+from objnav_data.recording.reader import Recording, index_with_copies
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,15 +23,14 @@ def run(args: argparse.Namespace) -> int:
     lock = WriterLock(args.directory, "objnav-data index", "its recorder rewrites the index itself as it goes "
                                                            "and when it finishes")
     try:
-        table, problems = build_index(args.directory, progress=Progress("indexing"))
+        table, problems, copies = index_with_copies(args.directory, progress=Progress("indexing"))
         path = write_index(args.directory, table.to_pylist())
     finally:
         lock.release()
     for problem in problems:
         print(f"skipped: {problem}", file=sys.stderr)
     status = table.column("status").to_pylist()
-    copies = sum("(a copy)" in problem for problem in problems)
     print(f"{path}: {table.num_rows} episodes ({status.count('truncated')} truncated, {status.count('gaps')} with "
-          f"steps lost to damage, {len(problems) - copies} unreadable files skipped"
-          + (f", {copies} copies of other files left out)" if copies else ")"))
+          f"steps lost to damage, {len(problems) - len(copies)} unreadable files skipped"
+          + (f", {len(copies)} copies of other files left out)" if copies else ")"))
     return 0

@@ -34,6 +34,9 @@ def run(args: argparse.Namespace) -> int:
 
     writing = writer_of(args.directory)
     states, index_ok = verify(args.directory, on_file)
+    for s in states:
+        if s.state == "duplicate":  # found once every file was read
+            print(f"{s.state:<9} {s.steps:>5} steps  {s.file}  ({s.detail})", flush=True)
     counts = {k: sum(1 for s in states if s.state == k) for k in STATES}
     print(f"{len(states)} files: " + ", ".join(f"{counts[k]} {k}" for k in STATES if k != "duplicate" or counts[k])
           + f"; index {'current' if index_ok else 'STALE'}")

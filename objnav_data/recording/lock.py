@@ -26,7 +26,7 @@ class WriterLock:
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(self._fd, 300, 0).decode(errors="replace").strip() or "another process"
+            holder = _holder(self._fd)
             os.close(self._fd)
             self._fd = None
             raise ObjnavError(f"{Path(directory)}: {holder} is writing this recording; {fix}") from None
@@ -49,9 +49,14 @@ def writer_of(directory: str | Path) -> str | None:
     try:
         fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
-        return os.pread(fd, 300, 0).decode(errors="replace").strip() or "another process"
+        return _holder(fd)
     else:
         fcntl.flock(fd, fcntl.LOCK_UN)
         return None
     finally:
         os.close(fd)
+
+
+def _holder(fd: int) -> str:
+    """What the lock's holder wrote into it ("a recorder (pid 12 on host)")."""
+    return os.pread(fd, 300, 0).decode(errors="replace").strip() or "another process"

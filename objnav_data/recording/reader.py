@@ -321,8 +321,16 @@ def index_row(path: Path, directory: Path) -> dict:
 
 def build_index(directory: str | Path, skip_bad: bool = True,
                 progress: Callable[[int, int], None] | None = None) -> tuple[pa.Table, list[str]]:
-    """The index from the episode files themselves; (table, one-line problems of unreadable files).
-    `progress(k, n)` after each of the n files."""
+    """The index from the episode files themselves; (table, one-line problems: unreadable files and
+    copies). `progress(k, n)` after each of the n files."""
+    table, problems, _ = index_with_copies(directory, skip_bad, progress)
+    return table, problems
+
+
+def index_with_copies(directory: str | Path, skip_bad: bool = True,
+                      progress: Callable[[int, int], None] | None = None
+                      ) -> tuple[pa.Table, list[str], dict[str, str]]:
+    """`build_index`, and the copies it left out ({file: the file kept}, `duplicate_files`)."""
     directory = Path(directory)
     rows, problems = [], []
     files = episode_files(directory)
@@ -339,7 +347,7 @@ def build_index(directory: str | Path, skip_bad: bool = True,
     for copy, kept in copies.items():
         problems.append(f"{directory / copy}: {duplicate_detail(kept)}")
     rows = [r for r in rows if r["file"] not in copies]
-    return index_table(rows, recording_id_of(directory)), problems
+    return index_table(rows, recording_id_of(directory)), problems, copies
 
 
 def duplicate_files(record_ids: dict[str, str]) -> dict[str, str]:

@@ -23,8 +23,8 @@ import pyarrow.parquet as pq
 from objnav_data.recording import schema as rs
 from objnav_data.recording.mcap_scan import scan
 from objnav_data.recording.mcap_write import McapWriter
-from objnav_data.recording.reader import (RecordedEpisode, RecordingError, build_index, duplicate_detail,
-                                          duplicate_files, episode_files, read_episode, read_header)
+from objnav_data.recording.reader import (RecordedEpisode, RecordingError, duplicate_detail, duplicate_files,
+                                          episode_files, index_with_copies, read_episode)
 from objnav_data.recording.schema import SCHEMA_CLASSES, schema_data, summary_message, write_index
 
 OK_STATES = ("complete", "repaired")
@@ -84,21 +84,21 @@ def _state(ep: RecordedEpisode, path: Path, rel: str) -> FileState:
 def verify(directory: str | Path, on_file: Callable[[FileState, int, int], None] | None = None
            ) -> tuple[list[FileState], bool]:
     """Every file's state, and whether index.parquet lists exactly the readable files, at their sizes.
-    `on_file(state, k, n)` is called as each file is checked (the k-th of n), for progress."""
+    `on_file(state, k, n)` is called as each file is checked (the k-th of n), for progress; a copy
+    is found once all are read, so it is `complete` there and `duplicate` in the states returned."""
     directory = Path(directory)
     files = episode_files(directory)
     states, record_ids = [], {}
-    for p in files:  # every file read first: a copy is told by the episode it holds
+    for k, p in enumerate(files, 1):
         state, ep = _read_state(p, directory)
         states.append(state)
         if ep is not None and state.state in OK_STATES:
             record_ids[state.file] = ep.metadata.get("record_id", "")
-    copies = duplicate_files(record_ids)
-    for k, state in enumerate(states, 1):
-        if state.file in copies:
-            state = states[k - 1] = replace(state, state="duplicate", detail=duplicate_detail(copies[state.file]))
         if on_file is not None:
             on_file(state, k, len(files))
+    copies = duplicate_files(record_ids)  # told once every file is read: the kept one may come later
+    states = [replace(s, state="duplicate", detail=duplicate_detail(copies[s.file])) if s.file in copies else s
+              for s in states]
     path = directory / "index.parquet"
     if not path.exists():
         return states, False
@@ -208,13 +208,8 @@ def repair(directory: str | Path) -> RepairReport:
             report.left.append(f"{state.file}: not repaired: {exc.strerror or exc} (the original is kept)")
     for tmp in (directory / "episodes").glob(".*.repair"):  # left by a killed repair
         tmp.unlink(missing_ok=True)
-    table, _ = build_index(directory)
+    table, _, copies = index_with_copies(directory)
     write_index(directory, table.to_pylist())
-    record_ids = {}
-    for path in episode_files(directory):  # copies are not mended: which one to drop is the user's call
-        try:
-            record_ids[str(path.relative_to(directory))] = read_header(path)[0]["record_id"]
-        except (RecordingError, KeyError):
-            continue
-    report.left += [f"{copy}: {duplicate_detail(kept)}" for copy, kept in duplicate_files(record_ids).items()]
+    # copies are not mended: which one to drop is the user's call
+    report.left += [f"{copy}: {duplicate_detail(kept)}" for copy, kept in copies.items()]
     return report
