@@ -16,7 +16,9 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
   first, so no env runs in the timing): what a writer off the stepping thread must fit beside the
   env's step on the second core;
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
-  without its syscalls, and all of it, each paired with a bare run.
+  without its syscalls, and all of it, each paired with a bare run; and all of it with the two
+  things changed on 2026-12-17: the hand-off through a `queue.Queue` (now a deque the thread
+  polls) and the render's ray walk letting the GIL go (now kept: `render.cast_rays`).
 Prints, never asserts. Target: overhead under 10% at 224x224 raw in both regimes.
 """
 
@@ -26,9 +28,11 @@ import argparse
 import contextlib
 import functools
 import os
+import queue
 import shutil
 import statistics
 import tempfile
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -40,6 +44,7 @@ from objnav_data.env.policies import ExpertPolicy, RandomPolicy
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter, index_row
+from objnav_data.recording import writer_thread
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread
 from on_demand import have  # bench/, the script's directory
 
@@ -226,6 +231,43 @@ class _NoEpisodeFile:
         return False
 
 
+class _QueueThread(WriterThread):
+    """The writer thread as it was before 2026-12-17: a `queue.Queue` put per job and a blocking get
+    (a futex wake per step), for the comparison with the deque the thread polls now."""
+
+    def __init__(self, depth: int = writer_thread.DEPTH) -> None:
+        self._q: queue.Queue = queue.Queue(depth)
+        self._error = None
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            job = self._q.get()
+            try:
+                if job is None:
+                    return
+                if self._error is None:
+                    job()
+            except BaseException as exc:
+                self._error = exc
+            finally:
+                self._q.task_done()
+
+    def submit(self, job) -> None:
+        self.check()
+        self._q.put(job)
+
+    def join(self) -> None:
+        self._q.join()
+        self.check()
+
+    def close(self) -> None:
+        if self._thread.is_alive():
+            self._q.put(None)
+            self._thread.join()
+
+
 @contextlib.contextmanager
 def _without_syscalls():
     """McapWriter making every record but handing nothing to the kernel (no CRC, no writev)."""
@@ -238,22 +280,57 @@ def _without_syscalls():
         McapWriter._write, McapWriter._write_chunk = saved
 
 
+@functools.lru_cache(maxsize=1)
+def _ray_walk_releasing_the_gil():
+    import numba
+
+    from objnav_data.sim import render
+
+    return numba.njit(error_model="numpy", nogil=True)(render.cast_rays.py_func)
+
+
+@contextlib.contextmanager
+def _ray_walk_without_gil():
+    """The renderer's ray walk letting the GIL go, as it did before 2026-12-17 (`render.cast_rays`)."""
+    from objnav_data.sim import render
+
+    saved, render.cast_rays = render.cast_rays, _ray_walk_releasing_the_gil()
+    try:
+        yield
+    finally:
+        render.cast_rays = saved
+
+
+# (what the writer thread does, its hand-off, the context it runs in)
+SPLIT = {"hand-off only": ("nothing", WriterThread, contextlib.nullcontext),
+         "hand-off only, queue.Queue": ("nothing", _QueueThread, contextlib.nullcontext),
+         "no syscalls": ("all", WriterThread, _without_syscalls),
+         "all": ("all", WriterThread, contextlib.nullcontext),
+         "all, queue.Queue": ("all", _QueueThread, contextlib.nullcontext),
+         "all, ray walk without the GIL": ("all", WriterThread, _ray_walk_without_gil)}
+
+
 def overhead_split(n_long: int, n_short: int, pairs: int, tmp: Path) -> None:
     """Where the writer thread's overhead comes from at 224x224 (uncompressed chunks): the hand-off
     alone (episodes handed over, nothing made), the writer's Python without its syscalls, and all
-    of it; each timed against the bare loop right before it, median of the pairs' ratios."""
+    of it; then all of it with the hand-off of before (a `queue.Queue`) and with the render's ray
+    walk letting the GIL go as it did. Each timed against the bare loop right before it, median of
+    the pairs' ratios."""
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=224, height=224,
                    order="sequential")
+    with _ray_walk_without_gil():
+        loop(env, 1, "expert")  # compiled before any timing
     for policy, n in (("expert", n_long), ("random", n_short)):
         loop(env, n, policy)
-        ratios: dict[str, list[float]] = {"hand-off only": [], "no syscalls": [], "all": []}
+        ratios: dict[str, list[float]] = {part: [] for part in SPLIT}
         for r in range(pairs):
-            for part in ratios:
-                bare = timed(lambda: loop(env, n, policy))
-                w = RecordingWriter(tmp / f"split{policy}{part}{r}", RecorderOptions("raw", compression="none"))
-                if part == "hand-off only":
-                    w.begin = functools.partial(_handed_off, w)
-                with _without_syscalls() if part == "no syscalls" else contextlib.nullcontext():
+            for part, (work, thread, context) in SPLIT.items():
+                with context():
+                    bare = timed(lambda: loop(env, n, policy))
+                    w = RecordingWriter(tmp / f"split{policy}{part}{r}", RecorderOptions("raw", compression="none"))
+                    w._thread = thread()
+                    if work == "nothing":
+                        w.begin = functools.partial(_handed_off, w)
                     t = timed(lambda: (loop(env, n, policy, w), w.drain(), w.shutdown()))
                 ratios[part].append(t / bare - 1)
         print(f"  {policy:<6}: " + ", ".join(f"{part} {100 * statistics.median(v):+.0f}%" for part, v in ratios.items())
@@ -262,8 +339,6 @@ def overhead_split(n_long: int, n_short: int, pairs: int, tmp: Path) -> None:
 
 
 def _handed_off(w: RecordingWriter, start, obs, first, policy: str, seq: int | None = None, seed: int = 0):
-    if w._thread is None:
-        w._thread = WriterThread()
     return BackgroundEpisode(w._thread, "x", _NoEpisodeFile, functools.partial(index_row, "x", start, policy))
 
 

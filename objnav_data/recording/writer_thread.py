@@ -4,40 +4,64 @@ thread per recording, in order, so the stepping thread only hands a step over. F
 may overwrite (writeable arrays) are copied at the hand-off; read-only ones (the simulators'
 frames) are kept as they are. At most `DEPTH` jobs wait: a kill loses at most those steps, and
 a writer slower than the env holds the env back instead of growing without bound. An error on
-the thread (a full disk) stops its later jobs and is raised in the caller at its next call."""
+the thread (a full disk) stops its later jobs and is raised in the caller at its next call.
+
+The hand-off is a deque append, and the thread, while it has had work in the last `PARK_S`,
+looks for more every `POLL_S` instead of being woken: a `queue.Queue` put, get and task_done per
+step (~20 us of Python on the two threads, a futex wake each) cost the stepping side twice as
+much at 224x224 with short episodes (bench/record_speed.py, "hand-off"). Idle longer, it parks on an
+event that the next hand-off sets."""
 
 from __future__ import annotations
 
-import queue
+import collections
 import threading
+import time
 from typing import Callable
 
 import numpy as np
 
 DEPTH = 16  # jobs (steps, mostly) waiting for the thread at most
+POLL_S = 0.0002  # the thread looks for jobs this often while busy
+PARK_S = 0.05  # and parks after this long without one
 
 
 class WriterThread:
     """One thread running the jobs handed to it in order."""
 
     def __init__(self, depth: int = DEPTH) -> None:
-        self._jobs: queue.Queue = queue.Queue(depth)
+        self._depth = depth
+        self._jobs: collections.deque = collections.deque()  # append and popleft are atomic
+        self._submitted = self._done = 0  # each counted by one thread only
+        self._parked = False
+        self._wake = threading.Event()
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="objnav-writer", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
+        jobs, idle_since = self._jobs, time.monotonic()
         while True:
-            job = self._jobs.get()
+            if not jobs:
+                if time.monotonic() - idle_since < PARK_S:
+                    time.sleep(POLL_S)
+                    continue
+                self._parked = True
+                if not jobs:  # a job handed over after this check sets the event
+                    self._wake.wait()
+                self._wake.clear()
+                self._parked = False
+                continue
+            job = jobs.popleft()
+            if job is None:
+                return
             try:
-                if job is None:
-                    return
                 if self._error is None:
                     job()
             except BaseException as exc:  # kept for the caller: it decides what the error means
                 self._error = exc
-            finally:
-                self._jobs.task_done()
+            self._done += 1
+            idle_since = time.monotonic()
 
     def check(self) -> None:
         """Raise the thread's error, if a job failed."""
@@ -46,17 +70,26 @@ class WriterThread:
 
     def submit(self, job: Callable[[], object]) -> None:
         self.check()
-        self._jobs.put(job)
+        self._jobs.append(job)
+        self._submitted += 1
+        if self._parked:
+            self._wake.set()
+        while len(self._jobs) > self._depth and self._thread.is_alive():
+            time.sleep(POLL_S)
 
     def join(self) -> None:
         """Until every job handed over has run (raises the thread's error, if any)."""
-        self._jobs.join()
+        if self._parked:
+            self._wake.set()
+        while self._done < self._submitted and self._thread.is_alive():
+            time.sleep(POLL_S)
         self.check()
 
     def close(self) -> None:
         """Run what is queued, then end the thread."""
         if self._thread.is_alive():
-            self._jobs.put(None)
+            self._jobs.append(None)
+            self._wake.set()
             self._thread.join()
 
 

@@ -84,7 +84,10 @@ def _put_block(geo, col, k, n, t0, t1, top, mat, face, px, pz, dx, dz, palette):
          palette[mat, 0, 2] * lit, palette[mat, 1, 0], palette[mat, 1, 1], palette[mat, 1, 2], 1.0)
 
 
-@numba.njit(cache=True, error_model="numpy", nogil=True)  # nogil: a recorder's writer thread runs meanwhile
+# The GIL is kept through the ray walk (~40 us at 224x224) and let go through `shade` (~380 us): a
+# recorder's writer thread let in by the short walk kept the GIL through its step's Python while the
+# render wanted it back between the two (bench/record_speed.py: +13-19% -> +6% on expert episodes).
+@numba.njit(cache=True, error_model="numpy")
 def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling, prims, palette,
               geo, col, ev_n, ray_dir, t_wall):
     """For each azimuth, the intervals of floor distance where the ray passes a block or primitive,
@@ -176,7 +179,7 @@ def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling,
             ev_n[k] = n + 1
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
+@numba.njit(cache=True, fastmath=True, error_model="numpy", nogil=True)  # a recorder's writer thread runs meanwhile
 def shade(bin_of_pixel, slope, depth_factor, plane_t, plane_kind, px, pz, cam_y, ray_dir, ceiling,
           geo, col, ev_n, ftex, gox, goz, rgb, depth):
     """Colour (and z-depth) of every pixel from the per-azimuth interval lists."""
