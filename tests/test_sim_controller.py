@@ -222,6 +222,23 @@ def test_same_seed_same_frames_and_poses():
     assert poses != runs[0][1]  # the seed drives the noise
 
 
+def test_noise_from_a_seed_is_made_at_its_first_draw_and_is_the_seeds():
+    """`set_noise_seed` makes no generator (a reset's ~30 us); the one made at the first draw is
+    `default_rng(seed)`'s, and a state taken before any draw continues exactly."""
+    c = EmbeddedController("Procedural_Val2", width=32, height=32, seed=5)
+    c.set_noise_seed(77)
+    assert c._rng is None
+    state = c.get_state()  # before any draw: the seed's generator, as it starts
+    assert state["rng"] == np.random.default_rng(77).bit_generator.state
+    first = [_pose(c.step(a)) for a in ("MoveAhead", "RotateLeft", "MoveAhead")]
+    c.set_state(state)
+    assert [_pose(c.step(a)) for a in ("MoveAhead", "RotateLeft", "MoveAhead")] == first
+    c.set_state(state)
+    c.set_noise_seed(77)  # the same start, the generator made afresh at the first draw
+    assert c._rng is None
+    assert [_pose(c.step(a)) for a in ("MoveAhead", "RotateLeft", "MoveAhead")] == first
+
+
 def test_reachable_positions_on_grid(ctrl):
     e = ctrl.step("GetReachablePositions")
     pts = e.metadata["actionReturn"]

@@ -191,7 +191,7 @@ class EmbeddedController:
         self._configure(ControllerOptions(**self._options_from(initialize)))
         self.seed = seed
         self.dataset_dir = Path(dataset_dir) if dataset_dir is not None else None
-        self.rng = np.random.default_rng(seed)
+        self.set_noise_seed(seed)
         self._materials = np.random.default_rng([seed, 1])  # RandomizeMaterials' colours, apart from motion noise
         self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
         self._visible = np.zeros(0, bool)
@@ -311,7 +311,19 @@ class EmbeddedController:
 
     def set_noise_seed(self, seed: int) -> None:
         """Restart the movement and rotation noise from `seed` (per episode, for re-simulation)."""
-        self.rng = np.random.default_rng(seed)
+        self._rng, self._rng_seed = None, seed
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The movement and rotation noise, made from the seed at its first draw: making a generator
+        takes ~30 us, a tenth of a reset, and a stopping agent's episodes never draw."""
+        if self._rng is None:
+            self._rng = np.random.default_rng(self._rng_seed)
+        return self._rng
+
+    @rng.setter
+    def rng(self, generator: np.random.Generator) -> None:
+        self._rng = generator
 
     def stop(self) -> None:
         self._scenes = {}  # drop this controller's hold; a shared cache stays with the others
