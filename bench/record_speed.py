@@ -86,6 +86,9 @@ def minari_loop(env, n: int, policy: str, root: Path, tag: str) -> None:
 
 
 def timed(fn) -> float:
+    """Seconds `fn` takes, started with no dirty pages left by an earlier side: the kernel writing
+    back a previous run's 150 MB of uncompressed frames would land in the timing of the next."""
+    os.sync()
     t0 = time.perf_counter()
     fn()
     return time.perf_counter() - t0
@@ -362,7 +365,7 @@ def main() -> None:
         print("the writer's own work at 224x224, raw frames (median of rounds):")
         writer_work(args.long, args.short, args.rounds, tmp)
         print("where the writer thread's overhead comes from, 224x224, uncompressed chunks:")
-        overhead_split(args.long // 2, args.short // 5, 4 * args.rounds, tmp)
+        overhead_split(args.long // 2, args.short, 2 * args.rounds, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
