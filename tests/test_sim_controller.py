@@ -223,7 +223,7 @@ def test_same_seed_same_frames_and_poses():
 
 
 def test_noise_from_a_seed_is_made_at_its_first_draw_and_is_the_seeds():
-    """`set_noise_seed` makes no generator (a reset's ~30 us); the one made at the first draw is
+    """`set_noise_seed` makes no generator (~40 us of a reset); the one made at the first draw is
     `default_rng(seed)`'s, and a state taken before any draw continues exactly."""
     c = EmbeddedController("Procedural_Val2", width=32, height=32, seed=5)
     c.set_noise_seed(77)

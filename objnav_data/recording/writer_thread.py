@@ -8,9 +8,9 @@ the thread (a full disk) stops its later jobs and is raised in the caller at its
 
 The hand-off is a deque append, and the thread, while it has had work in the last `PARK_S`,
 looks for more every `POLL_S` instead of being woken: a `queue.Queue` put, get and task_done per
-step (~20 us of Python on the two threads, a futex wake each) cost the stepping side twice as
-much at 224x224 with short episodes (bench/record_speed.py, "hand-off"). Idle longer, it parks on an
-event that the next hand-off sets."""
+step (Python on both threads and a futex wake each) cost the stepping side +5-7% at 224x224
+against +1-4% for the deque (bench/record_speed.py, "overhead split", hand-off only). Idle longer,
+it parks on an event that the next hand-off sets."""
 
 from __future__ import annotations
 

@@ -316,7 +316,7 @@ class EmbeddedController:
     @property
     def rng(self) -> np.random.Generator:
         """The movement and rotation noise, made from the seed at its first draw: making a generator
-        takes ~30 us, a tenth of a reset, and a stopping agent's episodes never draw."""
+        takes ~40 us, a fifth of a reset, and the episodes of an agent that stops at once never draw."""
         if self._rng is None:
             self._rng = np.random.default_rng(self._rng_seed)
         return self._rng

@@ -86,7 +86,8 @@ def _put_block(geo, col, k, n, t0, t1, top, mat, face, px, pz, dx, dz, palette):
 
 # The GIL is kept through the ray walk (~40 us at 224x224) and let go through `shade` (~380 us): a
 # recorder's writer thread let in by the short walk kept the GIL through its step's Python while the
-# render wanted it back between the two (bench/record_speed.py: +13-19% -> +6% on expert episodes).
+# render wanted it back between the two (bench/record_speed.py, "overhead split": +11-16% against
+# +4-7% on expert episodes).
 @numba.njit(cache=True, error_model="numpy")
 def cast_rays(px, pz, yaw, offsets, block_top, block_mat, ox, oz, cell, ceiling, prims, palette,
               geo, col, ev_n, ray_dir, t_wall):
