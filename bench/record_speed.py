@@ -10,6 +10,8 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
   right after a bare run, the median of `--rounds` such pairs (this VM's speed moves by a third
   within minutes, so a bare time taken once per round can be far from its neighbours');
 - reading back: steps/s decoded (frames and scalars) by the project's reader and by Minari;
+- the default writer's overhead on short episodes in a recording of 200 and of 1,000 episodes
+  (what a recording pays once against what each episode pays);
 - size and cost per step of the frame codecs and chunk compressions (raw/none, raw/zstd, raw/lz4,
   png, jpeg), for choosing the default, and of zstd's levels 1 (the writer's) and 3;
 - the writer's own work per step at 224x224 (raw frames, inline, on steps collected in memory
@@ -17,7 +19,7 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
   env's step on the second core;
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
   without its syscalls, and all of it, each paired with a bare run; and all of it with the two
-  things changed on 2026-12-17: the hand-off through a `queue.Queue` (now a deque the thread
+  things changed in commit 4bde69d: the hand-off through a `queue.Queue` (now a deque the thread
   polls) and the render's ray walk letting the GIL go (now kept: `render.cast_rays`).
 Prints, never asserts. Target: overhead under 10% at 224x224 raw in both regimes.
 """
@@ -133,6 +135,26 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     env.close()
 
 
+def recording_length(size: int, lengths: tuple[int, ...], rounds: int, tmp: Path) -> None:
+    """The default writer on random-policy episodes in recordings of several lengths: what a
+    recording pays once (its close writes the index, ~10 ms; first files, first compressor) against
+    what every episode pays (the periodic index included, every 100 episodes up to 1,000)."""
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=250, width=size, height=size,
+                   order="sequential")
+    loop(env, 50, "random")
+    line = []
+    for n in lengths:
+        ratios = []
+        for r in range(rounds):
+            bare = timed(lambda: loop(env, n, "random"))
+            w = RecordingWriter(tmp / f"length{size}_{n}_{r}", RecorderOptions())
+            ratios.append(timed(lambda: (loop(env, n, "random", w), w.close())) / bare - 1)
+            shutil.rmtree(tmp / f"length{size}_{n}_{r}")
+        line.append(f"{n} episodes {100 * (statistics.median(ratios)):+.0f}%")
+    print(f"  {size}x{size} random, default writer (zstd, thread): {', '.join(line)}  (median of {rounds} pairs)")
+    env.close()
+
+
 def codecs(tmp: Path) -> None:
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=224, height=224,
                    order="sequential")
@@ -235,7 +257,7 @@ class _NoEpisodeFile:
 
 
 class _QueueThread(WriterThread):
-    """The writer thread as it was before 2026-12-17: a `queue.Queue` put per job and a blocking get
+    """The writer thread as it was before commit 4bde69d: a `queue.Queue` put per job and a blocking get
     (a futex wake per step), for the comparison with the deque the thread polls now."""
 
     def __init__(self, depth: int = writer_thread.DEPTH) -> None:
@@ -294,7 +316,7 @@ def _ray_walk_releasing_the_gil():
 
 @contextlib.contextmanager
 def _ray_walk_without_gil():
-    """The renderer's ray walk letting the GIL go, as it did before 2026-12-17 (`render.cast_rays`)."""
+    """The renderer's ray walk letting the GIL go, as it did before commit 4bde69d (`render.cast_rays`)."""
     from objnav_data.sim import render
 
     saved, render.cast_rays = render.cast_rays, _ray_walk_releasing_the_gil()
@@ -358,6 +380,8 @@ def main() -> None:
         for size in (224, 64):
             regime(size, "expert", args.long, args.rounds, tmp)
             regime(size, "random", args.short, args.rounds, tmp)
+        print("recordings of short episodes, by length:")
+        recording_length(224, (200, 1000), args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")
         codecs(tmp)
         print(f"zstd levels, chunks of {RecorderOptions().flush_every} expert frames (median of 7):")
