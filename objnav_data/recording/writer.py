@@ -172,7 +172,7 @@ def _tail(message_class, stamp_bytes: bytes, data: bytes) -> bytes:
 class SceneParts:
     """What every episode of one scene and config writes alike, serialized: the EpisodeStart fields
     of the grid and the config, the floor Grid and RawImage without timestamps, and the visit-count
-    Grid and RawImage without data and timestamps. An episode appends its own fields to these bytes
+    Grid and RawImage without data and timestamps; and the reachable cells' indices. An episode appends its own fields to these bytes
     (protobuf parses concatenated messages as one, merged): a header's messages take 10 us instead
     of 158, a visit map's 12 instead of 24 (a /tmp script)."""
 
@@ -181,6 +181,7 @@ class SceneParts:
     floor_image: bytes
     visits: bytes
     visits_image: bytes
+    cells: np.ndarray  # the reachable cells' flat indices in the grid, read-only
 
 
 @functools.lru_cache(maxsize=16)
@@ -229,19 +230,19 @@ class EpisodeWriter:
         self.directory, self.record_id, self.options, self.start = directory, record_id, options, start
         self.policy = policy
         self.action_names = start.config.action_names
-        self.final = directory / episode_file_name(record_id)
-        self.part = directory / f".{record_id}.mcap.part"
+        folder = os.fspath(directory)  # paths as strings: pathlib's joins took ~30 us an episode
+        self.final = os.path.join(folder, episode_file_name(record_id))
+        self.part = os.path.join(folder, f".{record_id}.mcap.part")
         self._file = open(self.part, "wb", buffering=0)
         self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression])  # chunks cut by flush()
         schemas, channels, self._channels = channel_records(options.image_codec, bool(start.config.depth))
         self._w.add_records(schemas, channels)
         self.bytes: int | None = None  # the finished file's size, once it is written
         self.t = 0
-        g = start.grid
-        self._cells = (g.ij[:, 0] * g.shape[1] + g.ij[:, 1]).astype(np.int64)
-        self.counts = np.zeros(len(self._cells), np.uint16)  # the env's visit counts, as its records give them
-        self._counts_image = np.zeros(g.shape, np.uint16)
         self._shared = self._scene_parts({} if scene_headers is None else scene_headers)
+        self._cells = self._shared.cells
+        self.counts = np.zeros(len(self._cells), np.uint16)  # the env's visit counts, as its records give them
+        self._counts_image = np.zeros(start.grid.shape, np.uint16)
         self.return_intrinsic = 0.0
         self._end = self._last = None
         now = time.time_ns()
@@ -261,20 +262,23 @@ class EpisodeWriter:
         hit = cache.get(id(s.grid))
         if hit is not None and hit[0] is s.grid and hit[1] == (cfg, codec):
             return hit[2]
+        g = s.grid
+        cells = (g.ij[:, 0] * g.shape[1] + g.ij[:, 1]).astype(np.int64)
+        cells.flags.writeable = False
         m = rs.EpisodeStart(
             backend=cfg.sim, width=cfg.width, height=cfg.height, action_names=list(self.action_names),
-            reward_scheme=cfg.reward.scheme, image_codec=codec, grid_origin_x=s.grid.origin[0],
-            grid_origin_z=s.grid.origin[1], cell_size=s.grid.cell, grid_rows=s.grid.shape[0],
-            grid_cols=s.grid.shape[1], reachable_cells=self._cells.tolist(), n_grid=s.grid.n_grid,
+            reward_scheme=cfg.reward.scheme, image_codec=codec, grid_origin_x=g.origin[0],
+            grid_origin_z=g.origin[1], cell_size=g.cell, grid_rows=g.shape[0],
+            grid_cols=g.shape[1], reachable_cells=cells.tolist(), n_grid=g.n_grid,
             env_config_json=_config_json(cfg), depth=bool(cfg.depth))
-        floor = np.zeros(s.grid.shape, np.uint8)
-        floor.flat[self._cells] = 255
+        floor = np.zeros(g.shape, np.uint8)
+        floor.flat[cells] = 255
         grid, image = _grid_messages(s, floor, "reachable")
-        visits, visits_image = _grid_messages(s, self._counts_image, "visits")
+        visits, visits_image = _grid_messages(s, np.zeros(g.shape, np.uint16), "visits")
         visits.ClearField("data")
         visits_image.ClearField("data")
         parts = SceneParts(m.SerializeToString(), grid.SerializeToString(), image.SerializeToString(),
-                           visits.SerializeToString(), visits_image.SerializeToString())
+                           visits.SerializeToString(), visits_image.SerializeToString(), cells)
         if len(cache) >= 64:  # a recording over many scenes: keep the recent ones
             cache.clear()
         cache[id(s.grid)] = (s.grid, (cfg, codec), parts)  # the grid held: its id stays its own
