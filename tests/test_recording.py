@@ -229,6 +229,41 @@ def test_resimulation_matches(raw_recording):
     assert record_main(["--resimulate", str(files[-1])]) == 0
 
 
+def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys):
+    """SIGINT to a one-process recorder: exit 130, one line, and an index of exactly the finished
+    files written before it exits (a recorder in one process keeps no periodic index)."""
+    import pyarrow.parquet as pq
+    import signal
+    import time
+
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "400",
+                             "--size", "32", "--policy", "expert", "--num-scenes", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and len(list((out / "episodes").glob("*.mcap"))
+                                              if (out / "episodes").exists() else []) < 5:
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    lines = [line for line in err.splitlines() if line.strip() and not line.startswith("recording:")]
+    assert len(lines) == 1 and "finished episodes are kept and indexed" in lines[0], err
+    assert "Traceback" not in err
+    complete = sorted(p.stem for p in (out / "episodes").glob("*.mcap"))
+    assert len(complete) >= 5
+    assert sorted(pq.read_table(out / "index.parquet").column("record_id").to_pylist()) == complete
+    code = data_main(["verify", str(out)])
+    said = capsys.readouterr().out
+    assert "index current" in said
+    parts = list((out / "episodes").glob(".*.part"))
+    assert code == (1 if parts else 0)  # an episode cut short is not complete until repaired
+
+
 @pytest.mark.parametrize("writer", ["inline", "thread"])
 def test_sigkill_mid_episode_then_repair(tmp_path, writer):
     """Killed mid-episode: every finished file complete, the cut one a prefix that repair ends. With

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.rollouts import RecordConfig, record, resimulate
+from objnav_data.recording.rollouts import RecordConfig, RecordingInterrupted, record, resimulate
 from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, load_yaml, with_settings
 
 FLAGS = [
@@ -75,9 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"objnav-record: error: cannot write {exc.filename or 'the recording'}: {exc.strerror or exc}; "
               "finished episodes are kept (make room, then `objnav-data repair` the directory)", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("objnav-record: interrupted; finished episodes are kept, run `objnav-data repair` on the directory",
-              file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, RecordingInterrupted):
+            print(f"objnav-record: interrupted; the {exc.episodes} finished episodes are kept and indexed "
+                  f"(`objnav-data repair {config.out}` ends an episode cut short, if there is one)", file=sys.stderr)
+        else:
+            print("objnav-record: interrupted; finished episodes are kept, run `objnav-data repair` on the "
+                  "directory", file=sys.stderr)
         return 130
     print(f"recorded {s['episodes']} episodes, {s['steps']} steps in {s['seconds']:.1f} s "
           f"({s['steps_per_second']:,.0f} steps/s): success {s['success']:.3f}, SPL {s['spl']:.3f}, "

@@ -93,12 +93,23 @@ def _plan(n_available: int, n: int, seed: int) -> list[int]:
     return [k % n_available for k in range(n)]
 
 
-def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]], queue) -> list[dict]:
+class RecordingInterrupted(KeyboardInterrupt):
+    """Ctrl-C while recording in one process: `episodes` finished ones are written and indexed."""
+
+    def __init__(self, episodes: int) -> None:
+        super().__init__(episodes)
+        self.episodes = episodes
+
+
+def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]], queue,
+            rows: list | None = None) -> list[dict]:
+    """Record `jobs`; their index rows, appended to `rows` as each episode ends (so an interrupted
+    caller still has those of the finished episodes)."""
     env = make_env(env_cfg)
     if queue is not None:
         queue.put(None)  # ready: progress rates count from here, not from scene generation
     writer = RecordingWriter(config.out, config.recorder_options(), index_every=0)
-    rows = []
+    rows = [] if rows is None else rows
     try:
         for seq, k in jobs:
             row = record_episode(config, env, writer, seq, k)
@@ -106,6 +117,9 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
             if queue is not None:
                 queue.put((row["steps"], row["success"], row["spl"]))
         writer.drain()  # every file written, every row's bytes known
+    except KeyboardInterrupt:
+        writer.drain()  # the finished episodes' files written (the one in flight stays a .part)
+        raise
     finally:
         writer.shutdown()
         env.close()
@@ -178,8 +192,13 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress)
             print(f"objnav-record: {line}", file=sys.stderr, flush=True)
         rows, nodes = record_on_ray(config, env_cfg, plan, progress, log)
     elif config.workers == 1:
-        queue = _Callback(progress)
-        rows = _worker(config, env_cfg, plan, queue)
+        rows = []
+        try:
+            _worker(config, env_cfg, plan, _Callback(progress), rows)
+        except KeyboardInterrupt:  # the finished episodes indexed, so the recording needs no repair for them
+            rows.sort(key=lambda r: r["record_id"])
+            write_index(Path(config.out), rows)
+            raise RecordingInterrupted(len(rows)) from None
     else:
         ctx = mp.get_context("spawn")
         manager = ctx.Manager()
