@@ -172,9 +172,9 @@ def _tail(message_class, stamp_bytes: bytes, data: bytes) -> bytes:
 class SceneParts:
     """What every episode of one scene and config writes alike, serialized: the EpisodeStart fields
     of the grid and the config, the floor Grid and RawImage without timestamps, and the visit-count
-    Grid and RawImage without data and timestamps; and the reachable cells' indices. An episode appends its own fields to these bytes
-    (protobuf parses concatenated messages as one, merged): a header's messages take 10 us instead
-    of 158, a visit map's 12 instead of 24 (a /tmp script)."""
+    Grid and RawImage without data and timestamps; and the reachable cells' indices. An episode
+    appends its own fields to these bytes (protobuf parses concatenated messages as one, merged): a
+    header's messages take 10 us instead of 158, a visit map's 12 instead of 24 (a /tmp script)."""
 
     episode_start: bytes
     floor: bytes
