@@ -64,7 +64,7 @@ def replay_files(directories: list[str] | tuple[str, ...]) -> ReplayFiles:
     """Complete episodes of the given recording directories (truncated ones are left out)."""
     if not directories:
         raise ObjnavError("--source replay needs one or more recording directories: objnav-train --source replay DIR")
-    files, steps, skipped, policies, firsts = [], 0, 0, set(), []
+    files, steps, skipped, policies, first = [], 0, 0, set(), {}  # first: a complete file of each recording
     for d in directories:
         rec = Recording(d)
         index = rec.index
@@ -74,15 +74,14 @@ def replay_files(directories: list[str] | tuple[str, ...]) -> ReplayFiles:
                 continue
             if row["steps"] < 1:
                 continue
-            if not firsts or firsts[-1][0] != d:
-                firsts.append((d, rec.directory / row["file"]))
             files.append(rec.directory / row["file"])
+            first.setdefault(d, files[-1])
             steps += int(row["steps"])
             policies.add(row["policy"])
     if not files:
         raise ObjnavError(f"{', '.join(map(str, directories))}: no complete episodes to train from; "
                           "record some with objnav-record or objnav-train --record")
-    configs = [(d, read_header(f, check=False)[0].get("env_config") or {}) for d, f in firsts]
+    configs = [(d, read_header(f, check=False)[0].get("env_config") or {}) for d, f in first.items()]
     for d, cfg in configs[1:]:  # what one batch and one agent need alike, checked before any work
         for key in BATCH_FIELDS:
             if cfg.get(key) != configs[0][1].get(key):

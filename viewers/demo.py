@@ -41,16 +41,16 @@ def record_and_view(out: Path) -> list[Path]:
 
     written = []
     for policy, n in (("expert", 4), ("random", 4)):  # the same seed and count: the same dataset episodes
-        previous = out / f"recording-{policy}"
-        if (previous / "recording.json").is_file():  # the demo's own, from an earlier `make demo`: made again
-            print(f"replacing the earlier demo's {previous}")
-            shutil.rmtree(previous)
-        config = RecordConfig(out=str(out / f"recording-{policy}"), policy=policy, episodes=n, seed=1,
+        recording = out / f"recording-{policy}"
+        if (recording / "recording.json").is_file():  # the demo's own, from an earlier `make demo`: made again
+            print(f"replacing the earlier demo's {recording}")
+            shutil.rmtree(recording)
+        config = RecordConfig(out=str(recording), policy=policy, episodes=n, seed=1,
                               env=EnvConfig(split="val", procedural_scenes=2, width=224, height=224))
         s = record(config)
         print(f"{policy}: {s['episodes']} episodes, {s['steps']} steps, success {s['success']:.2f}, "
               f"SPL {s['spl']:.2f}, {s['bytes'] / 1e6:.1f} MB")
-        written.append(out / f"recording-{policy}")
+        written.append(recording)
     expert, random = Recording(written[0]), Recording(written[1])
     files = [written[0] / f for f in expert.index.column("file").to_pylist()] + \
             [written[1] / f for f in random.index.column("file").to_pylist()]

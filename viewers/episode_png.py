@@ -14,14 +14,18 @@ import numpy as np
 from objnav_data.recording.reader import RecordedEpisode
 
 
+def _extent(meta: dict) -> list[float]:
+    """The floor grid's [x0, x1, z0, z1] in metres."""
+    rows, cols, c = int(meta["grid_rows"]), int(meta["grid_cols"]), float(meta["cell_size"])
+    ox, oz = meta["grid_origin_x"], meta["grid_origin_z"]
+    return [ox - c / 2, ox + (cols - 0.5) * c, oz - c / 2, oz + (rows - 0.5) * c]
+
+
 def _floor_image(meta: dict) -> tuple[np.ndarray, list[float]]:
     rows, cols = int(meta["grid_rows"]), int(meta["grid_cols"])
     floor = np.zeros(rows * cols, bool)
     floor[np.asarray(meta["reachable_cells"], dtype=np.int64)] = True
-    c = float(meta["cell_size"])
-    ox, oz = meta["grid_origin_x"], meta["grid_origin_z"]
-    extent = [ox - c / 2, ox + (cols - 0.5) * c, oz - c / 2, oz + (rows - 0.5) * c]
-    return floor.reshape(rows, cols), extent
+    return floor.reshape(rows, cols), _extent(meta)
 
 
 def draw(ax, ep: RecordedEpisode) -> None:
@@ -66,7 +70,7 @@ def save_figure(episodes: list[RecordedEpisode], out: str | Path) -> Path:
     n = len(episodes)
     cols = min(n, 4)
     rows = (n + cols - 1) // cols
-    extents = [_floor_image(ep.metadata)[1] for ep in episodes]  # panels as tall as their maps: no empty bands
+    extents = [_extent(ep.metadata) for ep in episodes]  # panels as tall as their maps: no empty bands
     aspect = max((e[3] - e[2]) / (e[1] - e[0]) for e in extents)
     height = rows * (4.6 * aspect + 1.3) + 0.4  # the axes are ~4.6 in wide; titles, axis labels, the legend
     fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, height), squeeze=False, constrained_layout=True)

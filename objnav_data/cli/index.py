@@ -20,13 +20,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     Recording(args.directory)  # checks it is a recording directory
-    lock = WriterLock(args.directory, "objnav-data index", "its recorder rewrites the index itself as it goes "
-                                                           "and when it finishes")
-    try:
+    with WriterLock(args.directory, "objnav-data index", "its recorder rewrites the index itself as it goes "
+                                                         "and when it finishes"):
         table, problems, copies = index_with_copies(args.directory, progress=Progress("indexing"))
         path = write_index(args.directory, table.to_pylist())
-    finally:
-        lock.release()
     for problem in problems:
         print(f"skipped: {problem}", file=sys.stderr)
     status = table.column("status").to_pylist()

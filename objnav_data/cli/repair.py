@@ -6,7 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.repair import repair
 
@@ -21,12 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     Recording(args.directory)
-    lock = WriterLock(args.directory, "objnav-data repair", "run repair once it has finished (its .part files "
-                                                             "are episodes in flight, not damage)")
-    try:
-        report = repair(args.directory)
-    finally:
-        lock.release()
+    report = repair(args.directory)
     for path, what in report.repaired:
         print(f"repaired {path}: {what}")
     for name, why in report.removed:

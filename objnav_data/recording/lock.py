@@ -39,6 +39,12 @@ class WriterLock:
             os.close(self._fd)
             self._fd = None
 
+    def __enter__(self) -> "WriterLock":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
 
 def writer_of(directory: str | Path) -> str | None:
     """Who holds the recording's writer lock now (None: nobody), without taking it for long."""

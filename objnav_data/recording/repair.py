@@ -21,6 +21,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from objnav_data.recording import schema as rs
+from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_scan import scan
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.reader import (RecordedEpisode, RecordingError, duplicate_detail, duplicate_files,
@@ -185,8 +186,15 @@ def repair_file(path: Path, ep: RecordedEpisode | None = None) -> tuple[Path, st
 
 
 def repair(directory: str | Path) -> RepairReport:
-    """Mend every cut or damaged file, remove header-less `.part` files, rebuild the index."""
+    """Mend every cut or damaged file, remove header-less `.part` files, rebuild the index; refused
+    while a recorder holds the recording (its `.part` files are episodes in flight, not damage)."""
     directory = Path(directory)
+    with WriterLock(directory, "objnav-data repair", "run repair once it has finished (its .part files are "
+                                                     "episodes in flight, not damage)"):
+        return _repair(directory)
+
+
+def _repair(directory: Path) -> RepairReport:
     report = RepairReport()
     for path in episode_files(directory):
         state, ep = _read_state(path, directory)
