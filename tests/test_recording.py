@@ -229,23 +229,25 @@ def test_resimulation_matches(raw_recording):
     assert record_main(["--resimulate", str(files[-1])]) == 0
 
 
-def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys):
-    """SIGINT to a one-process recorder: exit 130, one line, and an index of exactly the finished
-    files written before it exits (a recorder in one process keeps no periodic index)."""
+@pytest.mark.parametrize("writer", ["thread", "process"])
+def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys, writer):
+    """SIGINT to a one-process recorder (to its process group, as a terminal's Ctrl-C: a writer
+    process ignores it): exit 130, one line, and an index of exactly the finished files written
+    before it exits (a recorder in one process keeps no periodic index)."""
     import pyarrow.parquet as pq
     import signal
     import time
 
     out = tmp_path / "interrupted"
     proc = subprocess.Popen([sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "400",
-                             "--size", "32", "--policy", "expert", "--num-scenes", "1"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                             "--size", "32", "--policy", "expert", "--num-scenes", "1", "--writer", writer],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.time() + 120
         while time.time() < deadline and len(list((out / "episodes").glob("*.mcap"))
                                               if (out / "episodes").exists() else []) < 5:
             time.sleep(0.02)
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

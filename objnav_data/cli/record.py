@@ -28,8 +28,8 @@ FLAGS = [
     Flag("--image-codec", ("image_codec",), "raw, png or jpeg"),
     Flag("--compression", ("compression",), "MCAP chunk compression: none, zstd or lz4"),
     Flag("--flush-every", ("flush_every",), "steps per chunk: the most a kill can lose"),
-    Flag("--writer", ("writer",), "thread or inline: where the files are written (thread: on the recording's "
-         "writer thread, off the stepping one)"),
+    Flag("--writer", ("writer",), "thread, process or inline: where the files are written (thread: on the "
+         "recording's writer thread, off the stepping one; process: in a child process, cheaper for small frames)"),
     Flag("--num-scenes", ("env.procedural_scenes",), "procedural scenes when no --dataset is given"),
     Flag("--depth", ("env.depth",), "record depth frames too"),
     Flag("--max-steps", ("env.max_steps",)),

@@ -33,6 +33,10 @@ class WriterLock:
         os.ftruncate(self._fd, 0)
         os.pwrite(self._fd, f"{what} (pid {os.getpid()} on {socket.gethostname()})".encode(), 0)
 
+    def fileno(self) -> int | None:
+        """The lock's descriptor: a child process handed it holds the lock until it exits too."""
+        return self._fd
+
     def release(self) -> None:
         if self._fd is not None:
             fcntl.flock(self._fd, fcntl.LOCK_UN)

@@ -49,7 +49,7 @@ class RecordConfig:
     image_codec: str = "raw"  # raw | png | jpeg
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
-    writer: str = "thread"  # thread | inline: where the files are written (data/README.md)
+    writer: str = "thread"  # thread | process | inline: where the files are written (data/README.md)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(split="val", order="sequential"))
 
     ALIASES: ClassVar[dict[str, str]] = {"reward": "env.reward"}
@@ -102,13 +102,14 @@ class RecordingInterrupted(KeyboardInterrupt):
 
 
 def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]], queue,
-            rows: list | None = None) -> list[dict]:
+            rows: list | None = None, lock_fd: int | None = None) -> list[dict]:
     """Record `jobs`; their index rows, appended to `rows` as each episode ends (so an interrupted
-    caller still has those of the finished episodes)."""
+    caller still has those of the finished episodes). `lock_fd`: the owner's writer lock, when
+    the owner is this process (`RecordingWriter`'s)."""
     env = make_env(env_cfg)
     if queue is not None:
         queue.put(None)  # ready: progress rates count from here, not from scene generation
-    writer = RecordingWriter(config.out, config.recorder_options(), index_every=0)
+    writer = RecordingWriter(config.out, config.recorder_options(), index_every=0, lock_fd=lock_fd)
     rows = [] if rows is None else rows
     try:
         for seq, k in jobs:
@@ -155,7 +156,7 @@ def record(config: RecordConfig, progress=None) -> dict:
     refuse_existing(Path(config.out))
     owner = RecordingWriter(config.out, config.recorder_options(), meta=_meta(config, env_cfg))  # recording.json, lock
     try:
-        return _record(config, env_cfg, plan, progress)
+        return _record(config, env_cfg, plan, progress, owner.lock_fileno())
     finally:
         owner.release()
 
@@ -171,17 +172,17 @@ def refuse_existing(out: Path, flag: str = "--out") -> None:
                           "directory (a recording is never mixed with another)")
 
 
-def _record(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress) -> dict:
+def _record(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress, lock_fd: int | None) -> dict:
     if progress is None:
         progress = _progress_printer(len(plan))
         try:
-            return _record_with(config, env_cfg, plan, progress)
+            return _record_with(config, env_cfg, plan, progress, lock_fd)
         finally:
             progress.end_line()  # an error message starts on a line of its own
-    return _record_with(config, env_cfg, plan, progress)
+    return _record_with(config, env_cfg, plan, progress, lock_fd)
 
 
-def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress) -> dict:
+def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress, lock_fd: int | None) -> dict:
     t0 = time.perf_counter()
     nodes = None
     if config.backend == "ray":
@@ -194,7 +195,7 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress)
     elif config.workers == 1:
         rows = []
         try:
-            _worker(config, env_cfg, plan, _Callback(progress), rows)
+            _worker(config, env_cfg, plan, _Callback(progress), rows, lock_fd)
         except KeyboardInterrupt:  # the finished episodes indexed, so the recording needs no repair for them
             rows.sort(key=lambda r: r["record_id"])
             write_index(Path(config.out), rows)

@@ -43,10 +43,11 @@ from objnav_data.recording import schema as rs
 from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.schema import BREAKDOWN_FIELDS, IndexFile, recording_id_of, schema_data
+from objnav_data.recording.writer_process import WriterProcess
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread, owned
 
 IMAGE_CODECS = ("raw", "png", "jpeg")
-WRITERS = ("thread", "inline")
+WRITERS = ("thread", "process", "inline")
 COMPRESSIONS = {"none": "", "zstd": "zstd", "lz4": "lz4"}
 
 
@@ -58,7 +59,8 @@ class RecorderOptions:
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
     # where files are made: thread (an episode's whole file work on the recording's writer thread:
-    # writer_thread.py; the default, by measurement: data/README.md) or inline (in the stepping thread)
+    # writer_thread.py; the default, by measurement: data/README.md), process (in a child process:
+    # writer_process.py; cheaper for small frames) or inline (in the stepping thread)
     writer: str = "thread"
 
     def __post_init__(self) -> None:
@@ -408,6 +410,43 @@ class EpisodeWriter:
         return index_row(self.record_id, self.start, self.policy, self._end, self._last, self.bytes)
 
 
+class ProcessEpisode:
+    """An `EpisodeWriter` made and driven in a `WriterProcess`, with the same methods."""
+
+    def __init__(self, process: WriterProcess, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
+                 policy: str, seed: int) -> None:
+        self.record_id, self._process, self._start, self._policy = record_id, process, start, policy
+        self._end = self._last = self._bytes = None
+        process.begin(record_id, start, obs, first, policy, seed)
+
+    def step(self, action: int, obs: dict, record: StepRecord, end: EpisodeEnd | None = None,
+             policy_out: dict | None = None) -> bool:
+        self._process.step(self.record_id, int(action), owned(obs), record, end, owned(policy_out))
+        return self.ended(record, end)
+
+    def ended(self, record: StepRecord, end: EpisodeEnd | None) -> bool:
+        """Note a step handed over by other means (`RecordingWriter.step_all`); True at the end."""
+        if end is not None:
+            self._end, self._last = end, record
+        return end is not None
+
+    def index_row(self) -> dict:
+        return index_row(self.record_id, self._start, self._policy, self._end, self._last)
+
+    @property
+    def bytes(self) -> int | None:
+        if self._bytes is None:  # taken out of the process's reports once known: they would grow a run long
+            self._bytes = self._process.written.pop(self.record_id, None)
+        return self._bytes
+
+    def abort(self) -> None:
+        try:
+            self._process.abort(self.record_id)
+            self._process.join()
+        except Exception:  # what a crash would leave: the file as far as it got
+            pass
+
+
 def _fill_bytes(writing: list) -> None:
     for episode, row in writing:
         row["bytes"] = episode.bytes
@@ -440,9 +479,12 @@ class RecordingWriter:
     """A recording directory: `begin()` an episode per reset, the index on `close()`."""
 
     def __init__(self, directory: str | Path, options: RecorderOptions = RecorderOptions(),
-                 meta: dict | None = None, prefix: str = "", index_every: int = 100, lock: bool | None = None) -> None:
+                 meta: dict | None = None, prefix: str = "", index_every: int = 100, lock: bool | None = None,
+                 lock_fd: int | None = None) -> None:
         """`meta` makes this the recording's owner: it writes recording.json and, unless `lock=False`,
-        holds the writer lock until `close()` (worker processes writing episode files pass neither)."""
+        holds the writer lock until `close()` (worker processes writing episode files pass neither).
+        `lock_fd`: the writer lock as its owner in this process holds it (`lock_fileno()`), for a
+        writer process of this writer's to hold as well, so the lock lasts while the child writes."""
         self.directory = Path(directory)
         self.episodes_dir = self.directory / "episodes"
         try:
@@ -453,6 +495,7 @@ class RecordingWriter:
         except OSError as exc:
             raise ObjnavError(f"{self.directory}: cannot be created ({exc.strerror})") from None
         self._lock = WriterLock(self.directory, "a recorder") if (meta is not None if lock is None else lock) else None
+        self._lock_fd = self._lock.fileno() if self._lock is not None else lock_fd
         self.options, self.prefix, self.index_every = options, prefix, index_every
         self.episodes = 0  # finished so far
         self._new: list[dict] = []  # finished episodes' rows not yet in the index (it keeps them as Arrow)
@@ -460,6 +503,7 @@ class RecordingWriter:
         self._indexed = 0  # episodes in the last periodic index
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
         self._thread: WriterThread | None = None  # started by the first episode that wants it
+        self._process: WriterProcess | None = None  # likewise
         self._seq = 0
         self._scene_headers: dict = {}  # EpisodeWriter._scene_parts', for this recording's episodes
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
@@ -476,6 +520,10 @@ class RecordingWriter:
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
         _check_records(start, first)
+        if self.options.writer == "process":
+            if self._process is None:
+                self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd)
+            return ProcessEpisode(self._process, record_id, start, owned(obs), first, policy, seed)
         if self._thread is None and self.options.writer == "thread":
             self._thread = WriterThread()
         if self._thread is None:
@@ -484,6 +532,20 @@ class RecordingWriter:
         make = functools.partial(EpisodeWriter, self.episodes_dir, record_id, start, owned(obs), first, policy,
                                  self.options, seed, self._scene_headers)
         return BackgroundEpisode(self._thread, record_id, make, functools.partial(index_row, record_id, start, policy))
+
+    def step_all(self, episodes: list, actions, obs: dict, records: list, ends: list,
+                 policy: dict | None = None) -> None:
+        """One step of each of `episodes` (those of a vector env's envs, say): `obs` and `policy`
+        hold arrays with a row per episode, which the writer may keep (give it fresh ones each
+        call); `records` and `ends` an entry each. With a writer process this is one message."""
+        if self._process is not None and all(isinstance(e, ProcessEpisode) for e in episodes):
+            self._process.step_all([e.record_id for e in episodes], actions, obs, records, ends, policy)
+            for e, record, end in zip(episodes, records, ends):
+                e.ended(record, end)
+            return
+        for i, e in enumerate(episodes):
+            e.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, records[i], ends[i],
+                   {k: v[i] for k, v in policy.items()} if policy else None)
 
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
@@ -494,7 +556,7 @@ class RecordingWriter:
         # every index_every episodes, then every tenth more: a rewrite costs O(rows), so O(1) an episode
         if self.index_every and self.episodes - self._indexed >= max(self.index_every, self._indexed // 10):
             self._indexed = self.episodes
-            if self._thread is None:
+            if self._thread is None:  # inline, or a process: the index waits for the files it lists
                 self.drain()
                 self._index_new()
             else:  # on the writer thread, after the episodes' files: the stepping thread does not wait
@@ -515,9 +577,9 @@ class RecordingWriter:
 
     def drain(self) -> None:
         """Until every finished episode is written (its file renamed, its row's bytes known)."""
-        if self._thread is not None:
+        if self._thread is not None or self._process is not None:
             try:
-                self._thread.join()
+                (self._thread or self._process).join()
             except OSError as exc:
                 raise ObjnavError(f"{self.episodes_dir}: an episode file cannot be written ({exc.strerror or exc}); "
                                   "the finished episodes are kept (free space, then objnav-data repair)") from None
@@ -536,7 +598,14 @@ class RecordingWriter:
         if self._thread is not None:
             self._thread.close()
             self._thread = None
+        if self._process is not None:
+            self._process.close()
+            self._process = None
         self.release()
+
+    def lock_fileno(self) -> int | None:
+        """The writer lock's descriptor while this writer holds it (None otherwise)."""
+        return self._lock.fileno() if self._lock is not None else None
 
     def release(self) -> None:
         """Let another writer have the recording (`close()` does this too)."""

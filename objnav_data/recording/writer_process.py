@@ -1,0 +1,238 @@
+"""The recorder's writer process (`RecorderOptions(writer="process")`): every episode file of a
+recording made in a child process, so its Python (protobuf messages, MCAP records, CRCs,
+compression) runs on the other core under its own GIL instead of contending with the stepping
+thread for this one. The stepping side only pickles each step (its frame, its records) into a
+pipe. That pays where frames are small and the writer's Python is most of its work (64x64, short
+episodes: training); at 224x224 the writer thread costs less (bench/record_speed.py, data/README).
+
+Crash safety as the thread's: a step reaches the pipe at the latest with the next `BATCH`
+messages, and an episode's last step at once, so a kill of this process loses at most the steps
+in flight, never a finished episode (the child reads what the pipe holds, finishes those files,
+and leaves the episodes in flight as `.part` files). An error in the child (a full disk) stops
+its later work and is raised here at the next call, as the thread's; the child ignores Ctrl-C
+(this process decides when it closes)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import replace
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+from objnav_data.errors import ObjnavError
+
+BATCH = 16  # messages held back at most before they go down the pipe together
+PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it: ~80 steps of 64x64 frames of slack
+
+
+class WriterProcess:
+    """A child process making the episode files of one recording directory, in order."""
+
+    def __init__(self, episodes_dir: str, options, lock_fd: int | None = None) -> None:
+        """`lock_fd`: the recording's writer lock, held by the child as well, so that the lock
+        outlives this process while the child still writes (after a kill of this one)."""
+        # a fresh interpreter on this module (not multiprocessing's spawn, which re-imports the
+        # caller's main script, nor a fork of a process running torch's threads)
+        jobs_in, jobs_out = os.pipe()
+        replies_in, replies_out = os.pipe()
+        _widen(jobs_out)
+        fds = (jobs_in, replies_out) + ((lock_fd,) if lock_fd is not None else ())
+        self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(jobs_in), str(replies_out),
+                                       os.fspath(episodes_dir)],  # the directory too, for `ps`
+                                      pass_fds=fds, stdin=subprocess.DEVNULL,
+                                      env={**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, sys.path))})
+        os.close(jobs_in)
+        os.close(replies_out)
+        self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
+        self._pending: list[tuple] = [("open", os.fspath(episodes_dir), options)]
+        self._grids: dict[int, object] = {}  # id -> grid, for grids sent once (held: their ids stay theirs)
+        self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
+        self._error: BaseException | None = None
+        self._syncs = self._synced = 0  # syncs asked for, and answered
+
+    def _grid_token(self, start) -> tuple:
+        """`start` without its grid, and the grid's token (the grid itself the first time)."""
+        key = id(start.grid)
+        first = self._grids.get(key) is not start.grid
+        if first:
+            self._grids[key] = start.grid
+        return replace(start, grid=None), key, start.grid if first else None
+
+    def begin(self, record_id: str, start, obs: dict, first, policy: str, seed: int) -> None:
+        bare, key, grid = self._grid_token(start)
+        self._put(("begin", record_id, bare, key, grid, obs, first, policy, seed), False)
+
+    def step(self, record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
+        self._put(("step", record_id, action, obs, record, end, policy_out), end is not None)
+
+    def step_all(self, record_ids: list[str], actions, obs: dict, records: list, ends: list,
+                 policy: dict | None) -> None:
+        """One step of several episodes in one message: their observations and policy outputs as
+        arrays with a row each (pickled once, not once an episode)."""
+        self._put(("step_all", record_ids, actions, obs, records, ends, policy), True)
+
+    def abort(self, record_id: str) -> None:
+        self._put(("abort", record_id), True)
+
+    def _put(self, message: tuple, now: bool) -> None:
+        self.check()
+        self._pending.append(message)
+        if now or len(self._pending) >= BATCH:
+            self._send()
+
+    def _send(self) -> None:
+        if not self._pending:
+            return
+        batch, self._pending = self._pending, []
+        try:
+            self._jobs.send(batch)
+        except (BrokenPipeError, ConnectionResetError, EOFError):
+            self._died()
+        self._replies()
+
+    def _replies(self, until_synced: int = 0) -> None:
+        """Take in what the child reported (files written, an error, syncs answered), waiting until
+        it has answered `until_synced` syncs in all."""
+        try:
+            while self._synced < until_synced or self._replies_in.poll():
+                kind, value = self._replies_in.recv()
+                if kind == "written":
+                    self.written.update(value)
+                elif kind == "error":
+                    self._error = value
+                else:
+                    self._synced += 1
+        except (EOFError, ConnectionResetError, BrokenPipeError):
+            self._died()
+
+    def _died(self) -> None:
+        if self._error is None:
+            try:
+                code = self._proc.wait(1.0)
+            except subprocess.TimeoutExpired:
+                code = None
+            self._error = ObjnavError(f"the recording's writer process ended unexpectedly (exit code {code}); "
+                                      "the finished episodes are kept (objnav-data repair)")
+        raise self._error
+
+    def check(self) -> None:
+        """Raise the child's error, if it had one."""
+        if self._error is not None:
+            raise self._error
+
+    def join(self) -> None:
+        """Until every message handed over is written (raises the child's error, if any)."""
+        self.check()
+        self._pending.append(("sync",))
+        self._syncs += 1
+        self._send()
+        self._replies(until_synced=self._syncs)
+        self.check()
+
+    def close(self) -> None:
+        """Write what is handed over, then end the child."""
+        if self._proc.poll() is None:
+            try:
+                self._send()
+                self._jobs.send(None)
+            except (BrokenPipeError, ConnectionResetError, EOFError, ValueError, ObjnavError, OSError):
+                pass
+        self._jobs.close()
+        self._proc.wait()
+        self._replies_in.close()
+
+
+def _widen(fd: int) -> None:
+    """A deeper pipe than the 64 kB default (Linux: F_SETPIPE_SZ), so the stepping side does not
+    wait for the child at every few frames; where that is refused, the default."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
+    except (ImportError, OSError):
+        pass
+
+
+def _serve(jobs: Connection, replies: Connection) -> None:
+    """The child: run the batches of messages until told to stop or the parent is gone."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from objnav_data.recording.writer import EpisodeWriter
+
+    def say(message: tuple) -> None:
+        try:
+            replies.send(message)
+        except OSError:  # the parent is gone; the next read ends the loop
+            pass
+
+    directory = options = None
+    writers: dict[str, EpisodeWriter] = {}
+    grids: dict[int, object] = {}
+    scene_headers: dict = {}
+    error = None
+    while True:
+        try:
+            batch = jobs.recv()
+        except (EOFError, OSError):  # the parent is gone: what it sent is written
+            break
+        if batch is None:
+            break
+        written = {}
+        for message in batch:
+            kind = message[0]
+            if kind == "open":
+                directory, options = Path(message[1]), message[2]
+                continue
+            if kind == "sync":
+                say(("written", written))
+                written = {}
+                say(("synced", None))
+                continue
+            if error is not None:
+                continue
+            try:
+                if kind == "step":
+                    _, record_id, action, obs, record, end, policy_out = message
+                    w = writers[record_id]
+                    if w.step(action, obs, record, end, policy_out):
+                        written[record_id] = w.bytes
+                        del writers[record_id]
+                elif kind == "step_all":
+                    _, ids, actions, obs, records, ends, policy = message
+                    for i, record_id in enumerate(ids):
+                        w = writers[record_id]
+                        if w.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, records[i], ends[i],
+                                  {k: v[i] for k, v in policy.items()} if policy else None):
+                            written[record_id] = w.bytes
+                            del writers[record_id]
+                elif kind == "begin":
+                    _, record_id, start, key, grid, obs, first, policy, seed = message
+                    if grid is not None:
+                        grids[key] = grid
+                    writers[record_id] = EpisodeWriter(directory, record_id, replace(start, grid=grids[key]), obs,
+                                                       first, policy, options, seed, scene_headers)
+                elif kind == "abort":
+                    w = writers.pop(message[1], None)
+                    if w is not None:
+                        w.abort()
+            except BaseException as exc:  # reported; later work stops, as the writer thread's does
+                error = exc
+                say(("error", _picklable(exc)))
+        if written:
+            say(("written", written))
+    for w in writers.values():  # episodes in flight stay as readable .part files
+        w.abort()
+    replies.close()
+
+
+def _picklable(exc: BaseException) -> BaseException:
+    """The child's error as it can cross the pipe (an OSError keeps its errno and message)."""
+    if isinstance(exc, OSError):
+        return OSError(exc.errno, exc.strerror or str(exc), exc.filename)
+    return ObjnavError(f"the recording's writer process failed: {type(exc).__name__}: {exc}")
+
+
+if __name__ == "__main__":
+    _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False))

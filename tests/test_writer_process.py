@@ -1,0 +1,211 @@
+"""The recorder's writer process (`RecorderOptions(writer="process")`): the same files as the
+inline writer, one message per vector step, errors and deaths of the child raised in the caller,
+and crash safety when the recording process is killed."""
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from killing import kill_when
+from objnav_data.cli.main import main as data_main
+from objnav_data.env import EnvConfig, make_env
+from objnav_data.env.policies import RandomPolicy
+from objnav_data.env.vector import make_vector_env
+from objnav_data.errors import ObjnavError
+from objnav_data.recording.lock import writer_of
+from objnav_data.recording.reader import Recording, read_episode
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter
+from objnav_train.training_recorder import TrainingRecorder
+
+SIZE = 32
+
+
+def record_random(out: Path, writer: str, n: int = 6) -> None:
+    env = make_env(split="val", procedural_scenes=2, episodes_per_scene=6, width=SIZE, height=SIZE,
+                   order="sequential", reward="explore-till-seen-count", max_steps=12)
+    w = RecordingWriter(out, RecorderOptions(writer=writer, flush_every=2), meta={"test": True})
+    for k in range(n):
+        policy = RandomPolicy(k)
+        obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+        ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=k)
+        done = False
+        while not done:
+            a = policy(env)
+            obs, _, term, trunc, info = env.step(a)
+            done = ep.step(a, obs, info["record"], info.get("episode_end"), policy_out={"log_prob": -0.25 * k})
+        w.finished(ep)
+    w.close()
+    env.close()
+
+
+def decoded(out: Path) -> list:
+    """Every episode's decoded content but the wall-clock log times, in record id order."""
+    rec = Recording(out)
+    eps = sorted(rec.episodes(), key=lambda e: e.record_id)
+    return [(e.record_id, e.metadata, e.summary, None if e.frames is None else e.frames.tobytes(),
+             [(s, v.tobytes()) for s, v in e.visits],
+             {k: np.asarray(v).tolist() for k, v in e.steps.items() if "time" not in k}) for e in eps]
+
+
+def test_same_files_as_the_inline_writer(tmp_path):
+    record_random(tmp_path / "process", "process")
+    record_random(tmp_path / "inline", "inline")
+    a, b = decoded(tmp_path / "process"), decoded(tmp_path / "inline")
+    assert len(a) == 6 and a == b
+    sizes = Recording(tmp_path / "process").index.column("bytes").to_pylist()
+    assert sizes == [os.path.getsize(tmp_path / "process" / "episodes" / f"{rid}.mcap") for rid, *_ in a]
+    assert data_main(["verify", str(tmp_path / "process")]) == 0
+    assert writer_of(tmp_path / "process") is None  # the child held the lock too, and let it go
+
+
+def record_vector(out: Path, writer: str, steps: int = 20) -> None:
+    """A vector env's rollouts through `TrainingRecorder` (one `step_all` a vector step)."""
+    envs = make_vector_env(EnvConfig(width=SIZE, height=SIZE, procedural_scenes=2, episodes_per_scene=6,
+                                     max_steps=6), 4)
+    rng = np.random.default_rng(0)
+    obs, infos = envs.reset(seed=[0, 1, 2, 3])
+    rec = TrainingRecorder(str(out), {"test": True}, writer)
+    rec.start(obs, infos)
+    for _ in range(steps):
+        actions = rng.integers(0, 6, 4)
+        probs = rng.dirichlet(np.ones(6), 4).astype(np.float32)
+        obs, _, term, trunc, infos = envs.step(actions)
+        rec.step(actions, obs, term, trunc, infos, probs, rng.normal(size=(4, 1)).astype(np.float32),
+                 np.log(probs[np.arange(4), actions]), {"intrinsic_reward": rng.random(4)})
+    rec.close()
+    envs.close()
+
+
+def test_a_vector_step_as_one_message_writes_what_each_episode_would(tmp_path):
+    record_vector(tmp_path / "process", "process")
+    record_vector(tmp_path / "thread", "thread")
+    a, b = decoded(tmp_path / "process"), decoded(tmp_path / "thread")
+    assert len(a) >= 8 and a == b
+    parts = sorted(p.name for p in (tmp_path / "process" / "episodes").glob(".*.part"))
+    assert len(parts) == 4 and parts == sorted(p.name for p in (tmp_path / "thread" / "episodes").glob(".*.part"))
+    # the policy's outputs arrived per env: the intrinsic reward of each step is in its file
+    assert all(np.isfinite(e.steps["r_intrinsic"][:-1]).all() for e in Recording(tmp_path / "process").episodes())
+
+
+def test_an_error_in_the_child_is_raised_in_the_caller(tmp_path):
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=4, width=SIZE, height=SIZE, max_steps=5)
+    w = RecordingWriter(tmp_path / "rec", RecorderOptions(writer="process"), meta={"test": True})
+    obs, info = env.reset(seed=0)
+    ep = w.begin(info["episode_start"], obs, info["record"], policy="random")
+    w.drain()
+    shutil.rmtree(tmp_path / "rec" / "episodes")  # the child's next file cannot be made
+    with pytest.raises((OSError, ObjnavError)):
+        for _ in range(200):
+            obs, _, term, trunc, info = env.step(0)
+            if ep.step(0, obs, info["record"], info.get("episode_end")):
+                w.finished(ep)
+                obs, info = env.reset()
+                ep = w.begin(info["episode_start"], obs, info["record"], policy="random")
+        w.drain()
+    with pytest.raises(ObjnavError, match="cannot be written"):
+        w.drain()  # the recorder's own message for a file it could not write
+    w.shutdown()
+    env.close()
+
+
+def test_a_dead_child_is_one_clear_error(tmp_path):
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=4, width=SIZE, height=SIZE)
+    w = RecordingWriter(tmp_path / "rec", RecorderOptions(writer="process"), meta={"test": True})
+    obs, info = env.reset(seed=0)
+    ep = w.begin(info["episode_start"], obs, info["record"], policy="random")
+    w.drain()
+    w._process._proc.kill()
+    w._process._proc.wait()
+    with pytest.raises(ObjnavError, match="writer process ended unexpectedly"):
+        for _ in range(100):
+            obs, _, term, trunc, info = env.step(1)
+            ep.step(1, obs, info["record"], info.get("episode_end"))
+        w.drain()
+    w.shutdown()
+    env.close()
+
+
+def test_sigkill_of_the_recorder_keeps_every_finished_episode(tmp_path):
+    """The recording process killed: the child writes what the pipe holds, leaves the episode in
+    flight a `.part`, and holds the writer lock until it is done; repair then ends the cut one."""
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "60", "--size", str(SIZE),
+           "--policy", "expert", "--num-scenes", "1", "--flush-every", "2", "--writer", "process"]
+    kill_when(cmd, lambda: (out / "episodes").exists() and len(list((out / "episodes").glob("*.mcap"))) >= 3,
+              timeout=120, poll=0.005)
+    deadline = time.time() + 30
+    while writer_of(out) is not None and time.time() < deadline:  # the child finishing what it was handed
+        time.sleep(0.01)
+    assert writer_of(out) is None
+    complete = sorted((out / "episodes").glob("*.mcap"))
+    assert len(complete) >= 3
+    for p in complete:
+        assert not read_episode(p, frames=False).truncated
+    assert data_main(["repair", str(out)]) == 0
+    assert data_main(["verify", str(out)]) == 0
+    assert Recording(out).index.num_rows >= len(complete)
+
+
+def test_the_child_runs_from_a_script_without_a_main_guard(tmp_path):
+    """The child is a fresh interpreter on its own module: a caller's unguarded script is not
+    imported again (as multiprocessing's spawn would)."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+                      "from test_writer_process import record_random\n"
+                      f"record_random(__import__('pathlib').Path({str(tmp_path / 'rec')!r}), 'process', n=2)\n"
+                      "print('done')\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.count("done") == 1, out.stderr
+    assert data_main(["verify", str(tmp_path / "rec")]) == 0
+
+
+def test_a_sync_answered_while_sending_still_counts(tmp_path):
+    """The child can answer a sync before the sender is back from sending it (here made certain
+    by a pause after each send); that answer, taken in with the send's own look for replies, must
+    still end the join instead of leaving it waiting for another."""
+    import threading
+
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=4, width=SIZE, height=SIZE, max_steps=3)
+    w = RecordingWriter(tmp_path / "rec", RecorderOptions(writer="process"), meta={"test": True})
+    obs, info = env.reset(seed=0)
+    ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=0)
+    jobs = w._process._jobs
+    send = jobs.send
+
+    class SlowSender:  # a Connection's methods cannot be patched: stand in for it
+        def send(self, batch) -> None:
+            send(batch)
+            time.sleep(0.05)
+
+        def __getattr__(self, name):
+            return getattr(jobs, name)
+
+    w._process._jobs = SlowSender()
+
+    def work() -> None:
+        nonlocal ep, obs, info
+        for k in range(5):
+            done = False
+            while not done:
+                obs, _, term, trunc, info = env.step(1)
+                done = ep.step(1, obs, info["record"], info.get("episode_end"))
+                w.drain()
+            w.finished(ep)
+            obs, info = env.reset(seed=k + 1)
+            ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=k + 1)
+
+    t = threading.Thread(target=work, daemon=True)
+    t.start()
+    t.join(60)
+    assert not t.is_alive(), "a join waited for an answer it had already read"
+    w.close()
+    rows = Recording(tmp_path / "rec").index.to_pylist()
+    done = [r for r in rows if r["status"] == "complete"]
+    assert len(done) == 5 and all(r["bytes"] > 0 for r in done)
+    env.close()
