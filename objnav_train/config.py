@@ -12,6 +12,7 @@ from typing import ClassVar
 from objnav_data.env import EnvConfig
 from objnav_data.env.config import SPLITS
 from objnav_data.env.vector import MODES as VECTOR_MODES
+from objnav_data.recording.writer import WRITERS
 from objnav_data.ray_cluster import BACKENDS
 from objnav_data.typed_config import check, from_dict, load_yaml, save_yaml, to_dict
 
@@ -62,6 +63,7 @@ class TrainConfig:
     val_episodes: int = 48
     val_split: str = "val"
     record: str | None = None  # write every rollout step to this recording directory
+    record_writer: str = "process"  # where --record's files are made: process | thread | inline (README)
     init: str | None = None  # start from this checkpoint's (or run directory's) agent weights
     init_encoder: str | None = None  # take only the encoder's weights from this checkpoint (or run directory)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(width=64, height=64))
@@ -85,6 +87,8 @@ class TrainConfig:
         check(self.checkpoint_every >= 1, "checkpoint_every", f"must be at least 1, got {self.checkpoint_every!r}")
         check(self.val_every >= 0, "val_every", f"must be 0 (only at the end) or more, got {self.val_every!r}")
         check(self.val_episodes >= 1, "val_episodes", f"must be at least 1, got {self.val_episodes!r}")
+        check(self.record_writer in WRITERS, "record_writer",
+              f"must be one of {', '.join(WRITERS)}, got {self.record_writer!r}")
         check(self.val_split in SPLITS, "val_split", f"must be one of {', '.join(SPLITS)}, got {self.val_split!r}")
         seq = self.ppo.seq_len
         check(self.source == "replay" or not seq or seq >= self.rollout or self.rollout % seq == 0, "ppo.seq_len",

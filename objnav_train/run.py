@@ -118,7 +118,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
     else:
         recorder = None
         if cfg.record and not resume:
-            recorder = TrainingRecorder(cfg.record, {"train_config": to_dict(cfg)})
+            recorder = TrainingRecorder(cfg.record, {"train_config": to_dict(cfg)}, cfg.record_writer)
         if cfg.backend == "ray":
             from objnav_data.env.ray_vector import RayVectorEnv
 

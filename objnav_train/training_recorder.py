@@ -7,13 +7,14 @@ import sys
 
 import numpy as np
 
-from objnav_data.recording.writer import EpisodeWriter, RecordingWriter
-
+from objnav_data.recording.writer import EpisodeWriter, RecorderOptions, RecordingWriter
 
 
 class TrainingRecorder:
-    def __init__(self, directory: str, meta: dict) -> None:
-        self.writer = RecordingWriter(directory, meta={"command": sys.argv, **meta})
+    def __init__(self, directory: str, meta: dict, writer: str = "process") -> None:
+        """`writer`: where the files are made (`RecorderOptions.writer`): a child process by default,
+        as frames in training are small (bench/train_record_speed.py)."""
+        self.writer = RecordingWriter(directory, RecorderOptions(writer=writer), meta={"command": sys.argv, **meta})
         self.episodes: list[EpisodeWriter] = []
         self.seq = 0
 
@@ -26,17 +27,25 @@ class TrainingRecorder:
         self.episodes = [self._begin(obs, i, infos) for i in range(len(obs["goal"]))]
 
     def step(self, actions, obs, term, trunc, infos, probs, values, logp, extra=None) -> None:
-        for i, ep in enumerate(self.episodes):
-            out = {"log_prob": float(logp[i]), "action_probs": probs[i], "values": values[i]}
-            if extra is not None:
-                out.update({k: float(v[i]) for k, v in extra.items()})
-            if term[i] or trunc[i]:  # the final observation; the next episode starts in the same step
-                final = infos["final_info"]
-                ep.step(int(actions[i]), infos["final_obs"][i], final["record"][i], final["episode_end"][i], out)
-                self.writer.finished(ep)
-                self.episodes[i] = self._begin(obs, i, infos)
-            else:
-                ep.step(int(actions[i]), _own(obs, i), infos["record"][i], None, out)
+        """One vector-env step: every env's outcome (the final observation where an episode ended,
+        whose next episode then starts from this step's observation)."""
+        done = np.logical_or(term, trunc)
+        records, ends = list(infos["record"]), [None] * len(done)
+        kept = {k: np.array(v) for k, v in obs.items()}  # the vector env reuses its arrays at the next step
+        if done.any():
+            final, final_obs = infos["final_info"], infos["final_obs"]
+            for i in np.flatnonzero(done):
+                records[i], ends[i] = final["record"][i], final["episode_end"][i]
+                for k, v in kept.items():
+                    v[i] = final_obs[i][k]
+        for v in kept.values():  # no one else holds them: the writer keeps them as they are
+            v.flags.writeable = False
+        policy = {"log_prob": np.array(logp), "action_probs": np.array(probs), "values": np.array(values),
+                  **({k: np.array(v) for k, v in extra.items()} if extra is not None else {})}
+        self.writer.step_all(self.episodes, actions, kept, records, ends, policy)
+        for i in np.flatnonzero(done):
+            self.writer.finished(self.episodes[i])
+            self.episodes[i] = self._begin(obs, i, infos)
 
     def close(self) -> None:
         for ep in self.episodes:
