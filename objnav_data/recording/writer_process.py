@@ -1,6 +1,6 @@
 """The recorder's writer process (`RecorderOptions(writer="process")`): every episode file of a
 recording made in a child process, so its Python (protobuf messages, MCAP records, CRCs,
-compression) runs on the other core under its own GIL instead of contending with the stepping
+compression; `writer_child.py`) runs on the other core under its own GIL instead of contending with the stepping
 thread for this one. The stepping side only pickles each step (its frame, its records) into a
 pipe. That pays where frames are small and the writer's Python is most of its work (64x64, short
 episodes: training); at 224x224 the writer thread costs less (bench/record_speed.py, data/README).
@@ -15,15 +15,14 @@ its later work and is raised here at the next call, as the thread's; the child i
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 from dataclasses import replace
 from multiprocessing.connection import Connection
-from pathlib import Path
 
 from objnav_data.errors import ObjnavError
 
+CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 BATCH = 16  # messages held back at most before they go down the pipe together
 PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it: ~80 steps of 64x64 frames of slack
 
@@ -40,7 +39,7 @@ class WriterProcess:
         replies_in, replies_out = os.pipe()
         _widen(jobs_out)
         fds = (jobs_in, replies_out) + ((lock_fd,) if lock_fd is not None else ())
-        self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(jobs_in), str(replies_out),
+        self._proc = subprocess.Popen([sys.executable, "-m", CHILD, str(jobs_in), str(replies_out),
                                        os.fspath(episodes_dir)],  # the directory too, for `ps`
                                       pass_fds=fds, stdin=subprocess.DEVNULL,
                                       env={**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, sys.path))})
@@ -154,85 +153,3 @@ def _widen(fd: int) -> None:
         fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
     except (ImportError, OSError):
         pass
-
-
-def _serve(jobs: Connection, replies: Connection) -> None:
-    """The child: run the batches of messages until told to stop or the parent is gone."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from objnav_data.recording.writer import EpisodeWriter
-
-    def say(message: tuple) -> None:
-        try:
-            replies.send(message)
-        except OSError:  # the parent is gone; the next read ends the loop
-            pass
-
-    directory = options = None
-    writers: dict[str, EpisodeWriter] = {}
-    grids: dict[int, object] = {}
-    scene_headers: dict = {}
-    error = None
-    while True:
-        try:
-            batch = jobs.recv()
-        except (EOFError, OSError):  # the parent is gone: what it sent is written
-            break
-        if batch is None:
-            break
-        written = {}
-        for message in batch:
-            kind = message[0]
-            if kind == "open":
-                directory, options = Path(message[1]), message[2]
-                continue
-            if kind == "sync":
-                say(("written", written))
-                written = {}
-                say(("synced", None))
-                continue
-            if error is not None:
-                continue
-            try:
-                if kind == "step":
-                    _, record_id, action, obs, record, end, policy_out = message
-                    w = writers[record_id]
-                    if w.step(action, obs, record, end, policy_out):
-                        written[record_id] = w.bytes
-                        del writers[record_id]
-                elif kind == "step_all":
-                    _, ids, actions, obs, records, ends, policy = message
-                    for i, record_id in enumerate(ids):
-                        w = writers[record_id]
-                        if w.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, records[i], ends[i],
-                                  {k: v[i] for k, v in policy.items()} if policy else None):
-                            written[record_id] = w.bytes
-                            del writers[record_id]
-                elif kind == "begin":
-                    _, record_id, start, key, grid, obs, first, policy, seed = message
-                    if grid is not None:
-                        grids[key] = grid
-                    writers[record_id] = EpisodeWriter(directory, record_id, replace(start, grid=grids[key]), obs,
-                                                       first, policy, options, seed, scene_headers)
-                elif kind == "abort":
-                    w = writers.pop(message[1], None)
-                    if w is not None:
-                        w.abort()
-            except BaseException as exc:  # reported; later work stops, as the writer thread's does
-                error = exc
-                say(("error", _picklable(exc)))
-        if written:
-            say(("written", written))
-    for w in writers.values():  # episodes in flight stay as readable .part files
-        w.abort()
-    replies.close()
-
-
-def _picklable(exc: BaseException) -> BaseException:
-    """The child's error as it can cross the pipe (an OSError keeps its errno and message)."""
-    if isinstance(exc, OSError):
-        return OSError(exc.errno, exc.strerror or str(exc), exc.filename)
-    return ObjnavError(f"the recording's writer process failed: {type(exc).__name__}: {exc}")
-
-
-if __name__ == "__main__":
-    _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False))

@@ -1,0 +1,94 @@
+"""The writer process's side (`writer_process.WriterProcess` starts it as `python -m
+objnav_data.recording.writer_child JOBS_FD REPLIES_FD DIR`): batches of messages from the pipe
+turned into episode files by `EpisodeWriter`s, in order, until told to stop or the parent is gone."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from dataclasses import replace
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+from objnav_data.errors import ObjnavError
+from objnav_data.recording.writer import EpisodeWriter
+
+
+def _serve(jobs: Connection, replies: Connection) -> None:
+    """The child: run the batches of messages until told to stop or the parent is gone."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when the recording closes
+    def say(message: tuple) -> None:
+        try:
+            replies.send(message)
+        except OSError:  # the parent is gone; the next read ends the loop
+            pass
+
+    directory = options = None
+    writers: dict[str, EpisodeWriter] = {}
+    grids: dict[int, object] = {}
+    scene_headers: dict = {}
+    error = None
+    while True:
+        try:
+            batch = jobs.recv()
+        except (EOFError, OSError):  # the parent is gone: what it sent is written
+            break
+        if batch is None:
+            break
+        written = {}
+        for message in batch:
+            kind = message[0]
+            if kind == "open":
+                directory, options = Path(message[1]), message[2]
+                continue
+            if kind == "sync":
+                say(("written", written))
+                written = {}
+                say(("synced", None))
+                continue
+            if error is not None:
+                continue
+            try:
+                if kind == "step":
+                    _, record_id, action, obs, record, end, policy_out = message
+                    w = writers[record_id]
+                    if w.step(action, obs, record, end, policy_out):
+                        written[record_id] = w.bytes
+                        del writers[record_id]
+                elif kind == "step_all":
+                    _, ids, actions, obs, records, ends, policy = message
+                    for i, record_id in enumerate(ids):
+                        w = writers[record_id]
+                        if w.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, records[i], ends[i],
+                                  {k: v[i] for k, v in policy.items()} if policy else None):
+                            written[record_id] = w.bytes
+                            del writers[record_id]
+                elif kind == "begin":
+                    _, record_id, start, key, grid, obs, first, policy, seed = message
+                    if grid is not None:
+                        grids[key] = grid
+                    writers[record_id] = EpisodeWriter(directory, record_id, replace(start, grid=grids[key]), obs,
+                                                       first, policy, options, seed, scene_headers)
+                elif kind == "abort":
+                    w = writers.pop(message[1], None)
+                    if w is not None:
+                        w.abort()
+            except BaseException as exc:  # reported; later work stops, as the writer thread's does
+                error = exc
+                say(("error", _picklable(exc)))
+        if written:
+            say(("written", written))
+    for w in writers.values():  # episodes in flight stay as readable .part files
+        w.abort()
+    replies.close()
+
+
+def _picklable(exc: BaseException) -> BaseException:
+    """The child's error as it can cross the pipe (an OSError keeps its errno and message)."""
+    if isinstance(exc, OSError):
+        return OSError(exc.errno, exc.strerror or str(exc), exc.filename)
+    return ObjnavError(f"the recording's writer process failed: {type(exc).__name__}: {exc}")
+
+
+if __name__ == "__main__":
+    _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False))
