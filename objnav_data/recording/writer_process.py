@@ -1,9 +1,11 @@
 """The recorder's writer process (`RecorderOptions(writer="process")`): every episode file of a
-recording made in a child process, so its Python (protobuf messages, MCAP records, CRCs,
-compression; `writer_child.py`) runs on the other core under its own GIL instead of contending with the stepping
-thread for this one. The stepping side only pickles each step (its frame, its records) into a
-pipe. That pays where frames are small and the writer's Python is most of its work (64x64, short
-episodes: training); at 224x224 the writer thread costs less (bench/record_speed.py, data/README).
+recording made in a child process (`writer_child.py`), so its Python (protobuf messages, MCAP
+records, CRCs, compression) runs on the other core under its own GIL instead of contending with
+the stepping thread for this one. The stepping side only pickles each step (its frame, its
+records) into a pipe, or a vector env's step as one message (`step_all`). That pays where frames
+are small and the writer's Python is most of its work: training at 64x64, 4.5-step episodes, +29%
+against the thread's +39% (bench/train_record_speed.py); at 224x224 the writer thread costs less
+(data/README), and a fresh interpreter takes ~1.5 s to start.
 
 Crash safety as the thread's: a step reaches the pipe at the latest with the next `BATCH`
 messages, and an episode's last step at once, so a kill of this process loses at most the steps
@@ -24,7 +26,7 @@ from objnav_data.errors import ObjnavError
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 BATCH = 16  # messages held back at most before they go down the pipe together
-PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it: ~80 steps of 64x64 frames of slack
+PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it: ~80 single 64x64 steps of slack
 
 
 class WriterProcess:
@@ -33,8 +35,8 @@ class WriterProcess:
     def __init__(self, episodes_dir: str, options, lock_fd: int | None = None) -> None:
         """`lock_fd`: the recording's writer lock, held by the child as well, so that the lock
         outlives this process while the child still writes (after a kill of this one)."""
-        # a fresh interpreter on this module (not multiprocessing's spawn, which re-imports the
-        # caller's main script, nor a fork of a process running torch's threads)
+        # a fresh interpreter on the child's module (not multiprocessing's spawn, which re-imports
+        # the caller's main script, nor a fork of a process running torch's threads)
         jobs_in, jobs_out = os.pipe()
         replies_in, replies_out = os.pipe()
         _widen(jobs_out)
