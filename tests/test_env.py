@@ -96,16 +96,17 @@ def test_real_robothor_episodes_on_embedded_backend(robothor_dir):
     obs, info = env.reset()
     assert info["scene"] == "FloorPlan_Val2_2" and info["difficulty"] in ("easy", "medium", "hard")
     assert info["shortest_path_length"] == env.episodes.episodes[0].shortest_path_length
-    results = [run_episode(env, ExpertPolicy(), options={"episode_index": k}) for k in range(0, 120, 15)]
+    results = [run_episode(env, ExpertPolicy(), options={"episode_index": k, "noise_seed": k})  # seeded: repeatable
+               for k in range(0, 120, 15)]
     assert np.mean([r["success"] for r in results]) >= 0.75
 
 
 def test_expert_succeeds_random_does_not():
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=48, height=48, order="sequential")
-    expert = [run_episode(env, ExpertPolicy()) for _ in range(len(env.episodes))]
+    expert = [run_episode(env, ExpertPolicy(), options={"noise_seed": k}) for k in range(len(env.episodes))]
     success = np.mean([r["success"] for r in expert])
     assert success >= 0.95 and np.mean([r["spl"] for r in expert]) > 0.8
-    random = [run_episode(env, RandomPolicy(seed=1)) for _ in range(len(env.episodes))]
+    random = [run_episode(env, RandomPolicy(seed=1), options={"noise_seed": k}) for k in range(len(env.episodes))]
     assert np.mean([r["success"] for r in random]) <= 0.1
 
 

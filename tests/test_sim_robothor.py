@@ -26,12 +26,15 @@ def test_geodesics_match_dataset(robothor_dir, scene, split, minimum):
 def test_expert_wins_where_targets_were_hidden(robothor_dir):
     """FloorPlan_Val3_5's Bowl and Mug stood on wall cells with no free cell beside them and its
     AlarmClock inside another object's block: 40 of its 120 val episodes could not be won. Every
-    target is in view of the floor now, and the expert wins nearly all of the scene's episodes."""
+    target is in view of the floor now, and the expert wins nearly all of the scene's episodes.
+    Each episode's motion noise is seeded (the noise of an unseeded reset differs run to run, and
+    over these 40 episodes the expert then won 0.925 to 1.0 of them: the test failed now and then)."""
     c = EmbeddedController("FloorPlan_Val3_5", dataset_dir=robothor_dir, width=16, height=16)
     assert all(c.goal_in_view(("type", t)) for t in ("Bowl", "Mug", "AlarmClock"))
     env = make_env(dataset_dir=str(robothor_dir), split="val", scenes=("FloorPlan_Val3_5",), width=16, height=16,
                    order="sequential")
-    results = [run_episode(env, ExpertPolicy(), options={"episode_index": k}) for k in range(0, 120, 3)]
+    results = [run_episode(env, ExpertPolicy(), options={"episode_index": k, "noise_seed": k})
+               for k in range(0, 120, 3)]
     assert np.mean([r["success"] for r in results]) >= 0.95
 
 
