@@ -17,6 +17,7 @@ from objnav_data.recording.writer import EpisodeWriter
 def _serve(jobs: Connection, replies: Connection) -> None:
     """The child: run the batches of messages until told to stop or the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when the recording closes
+
     def say(message: tuple) -> None:
         try:
             replies.send(message)
