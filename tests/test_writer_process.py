@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from behaviour_digest import recording_digest
 from killing import kill_when
 from objnav_data.cli.main import main as data_main
 from objnav_data.env import EnvConfig, make_env
@@ -44,22 +45,19 @@ def record_random(out: Path, writer: str, n: int = 6) -> None:
     env.close()
 
 
-def decoded(out: Path) -> list:
-    """Every episode's decoded content but the wall-clock log times, in record id order."""
-    rec = Recording(out)
-    eps = sorted(rec.episodes(), key=lambda e: e.record_id)
-    return [(e.record_id, e.metadata, e.summary, None if e.frames is None else e.frames.tobytes(),
-             [(s, v.tobytes()) for s, v in e.visits],
-             {k: np.asarray(v).tolist() for k, v in e.steps.items() if "time" not in k}) for e in eps]
+def ids(out: Path) -> list[str]:
+    return sorted(e.record_id for e in Recording(out).episodes(frames=False))
 
 
 def test_same_files_as_the_inline_writer(tmp_path):
     record_random(tmp_path / "process", "process")
     record_random(tmp_path / "inline", "inline")
-    a, b = decoded(tmp_path / "process"), decoded(tmp_path / "inline")
-    assert len(a) == 6 and a == b
+    # every decoded value but the wall-clock log times (tests/behaviour_digest.py)
+    assert len(ids(tmp_path / "process")) == 6
+    assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
     sizes = Recording(tmp_path / "process").index.column("bytes").to_pylist()
-    assert sizes == [os.path.getsize(tmp_path / "process" / "episodes" / f"{rid}.mcap") for rid, *_ in a]
+    assert sizes == [os.path.getsize(tmp_path / "process" / "episodes" / f"{rid}.mcap")
+                     for rid in ids(tmp_path / "process")]
     assert data_main(["verify", str(tmp_path / "process")]) == 0
     assert writer_of(tmp_path / "process") is None  # the child held the lock too, and let it go
 
@@ -85,8 +83,8 @@ def record_vector(out: Path, writer: str, steps: int = 20) -> None:
 def test_a_vector_step_as_one_message_writes_what_each_episode_would(tmp_path):
     record_vector(tmp_path / "process", "process")
     record_vector(tmp_path / "thread", "thread")
-    a, b = decoded(tmp_path / "process"), decoded(tmp_path / "thread")
-    assert len(a) >= 8 and a == b
+    assert len(ids(tmp_path / "process")) >= 8
+    assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "thread")
     parts = sorted(p.name for p in (tmp_path / "process" / "episodes").glob(".*.part"))
     assert len(parts) == 4 and parts == sorted(p.name for p in (tmp_path / "thread" / "episodes").glob(".*.part"))
     # the policy's outputs arrived per env: the intrinsic reward of each step is in its file

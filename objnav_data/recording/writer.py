@@ -447,6 +447,12 @@ class ProcessEpisode:
             pass
 
 
+def batch_row(batch: dict | None, i: int) -> dict | None:
+    """Row i of a dict of arrays with a row per episode (`RecordingWriter.step_all`'s), as one
+    episode's observation or policy outputs; None for none."""
+    return {k: v[i] for k, v in batch.items()} if batch else None
+
+
 def _fill_bytes(writing: list) -> None:
     for episode, row in writing:
         row["bytes"] = episode.bytes
@@ -538,14 +544,13 @@ class RecordingWriter:
         """One step of each of `episodes` (those of a vector env's envs, say): `obs` and `policy`
         hold arrays with a row per episode, which the writer may keep (give it fresh ones each
         call); `records` and `ends` an entry each. With a writer process this is one message."""
-        if self._process is not None and all(isinstance(e, ProcessEpisode) for e in episodes):
+        if self._process is not None:  # then every episode is one of its ProcessEpisodes
             self._process.step_all([e.record_id for e in episodes], actions, obs, records, ends, policy)
             for e, record, end in zip(episodes, records, ends):
                 e.ended(record, end)
             return
         for i, e in enumerate(episodes):
-            e.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, records[i], ends[i],
-                   {k: v[i] for k, v in policy.items()} if policy else None)
+            e.step(int(actions[i]), batch_row(obs, i), records[i], ends[i], batch_row(policy, i))
 
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""

@@ -11,7 +11,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.writer import EpisodeWriter
+from objnav_data.recording.writer import EpisodeWriter, batch_row
 
 
 def _serve(jobs: Connection, replies: Connection) -> None:
@@ -24,8 +24,16 @@ def _serve(jobs: Connection, replies: Connection) -> None:
         except OSError:  # the parent is gone; the next read ends the loop
             pass
 
+    def advance(record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
+        """One step of an episode; a finished file's size is reported with the batch."""
+        w = writers[record_id]
+        if w.step(action, obs, record, end, policy_out):
+            written[record_id] = w.bytes
+            del writers[record_id]
+
     directory = options = None
     writers: dict[str, EpisodeWriter] = {}
+    written: dict[str, int] = {}  # files finished since the last report: record id -> bytes
     grids: dict[int, object] = {}
     scene_headers: dict = {}
     error = None
@@ -36,34 +44,28 @@ def _serve(jobs: Connection, replies: Connection) -> None:
             break
         if batch is None:
             break
-        written = {}
+        written.clear()
         for message in batch:
             kind = message[0]
             if kind == "open":
                 directory, options = Path(message[1]), message[2]
                 continue
             if kind == "sync":
-                say(("written", written))
-                written = {}
+                if written:
+                    say(("written", written))
+                written.clear()
                 say(("synced", None))
                 continue
             if error is not None:
                 continue
             try:
                 if kind == "step":
-                    _, record_id, action, obs, record, end, policy_out = message
-                    w = writers[record_id]
-                    if w.step(action, obs, record, end, policy_out):
-                        written[record_id] = w.bytes
-                        del writers[record_id]
+                    advance(*message[1:])
                 elif kind == "step_all":
                     _, ids, actions, obs, records, ends, policy = message
                     for i, record_id in enumerate(ids):
-                        w = writers[record_id]
-                        if w.step(int(actions[i]), {k: v[i] for k, v in obs.items()}, records[i], ends[i],
-                                  {k: v[i] for k, v in policy.items()} if policy else None):
-                            written[record_id] = w.bytes
-                            del writers[record_id]
+                        advance(record_id, int(actions[i]), batch_row(obs, i), records[i], ends[i],
+                                batch_row(policy, i))
                 elif kind == "begin":
                     _, record_id, start, key, grid, obs, first, policy, seed = message
                     if grid is not None:

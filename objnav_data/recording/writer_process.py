@@ -139,7 +139,7 @@ class WriterProcess:
             try:
                 self._send()
                 self._jobs.send(None)
-            except (BrokenPipeError, ConnectionResetError, EOFError, ValueError, ObjnavError, OSError):
+            except (OSError, EOFError, ValueError, ObjnavError):  # a dead child, or its error, told already
                 pass
         self._jobs.close()
         self._proc.wait()
