@@ -24,7 +24,10 @@ A digest may have more than one known value: torch picks its kernels by CPU, and
 with AVX2 only (torch's capability "AVX2") the same code, packages and seeds train other bits than
 on the machines the digests were first made on. The recordings of scripted policies are the same
 everywhere; the five that depend on learnt weights have a second value, made on that machine from
-the unchanged code (dc44bb7) and equal over two runs there. A new kind of CPU may need its own.
+the unchanged code (dc44bb7) and equal over two runs there. A third value of the same five comes
+from an AMD EPYC of the Zen 4 kind (family 25 model 17, AVX-512 with bf16; torch's capability
+"AVX512"), made from the unchanged code (cb48ec5) on 2026-12-19 and equal over two runs there; the
+three scripted digests matched as they were. A new kind of CPU may need its own.
 """
 
 import json
