@@ -17,6 +17,7 @@ import time
 import torch
 
 from objnav_train.models import make_agent, model_config
+from machine import describe  # bench/, the script's directory
 
 SIZES = {  # name: ModelConfig fields
     "default (16,16,32 -> 32, GRU 128)": {},
@@ -63,6 +64,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
+    print(describe(), flush=True)
     torch.set_num_threads(args.threads)
     agents = {}
     for name, fields in SIZES.items():

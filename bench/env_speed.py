@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from objnav_data.env import make_env
+from machine import describe  # bench/, the script's directory
 
 
 def main() -> None:
@@ -25,6 +26,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--reward", default="explore-till-seen-count")
     args = ap.parse_args()
+    print(describe(), flush=True)
     env = make_env(split="val", procedural_scenes=2, episodes_per_scene=12, width=args.size, height=args.size,
                    reward=args.reward, max_steps=100_000)
     controller = env.controller

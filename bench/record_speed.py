@@ -49,6 +49,7 @@ from objnav_data.recording.writer import RecorderOptions, RecordingWriter, index
 from objnav_data.recording import writer_thread
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread
 from on_demand import have  # bench/, the script's directory
+from machine import describe  # bench/, as on_demand
 
 
 def loop(env, n: int, policy: str, writer: RecordingWriter | None = None) -> int:
@@ -373,6 +374,7 @@ def main() -> None:
     ap.add_argument("--long", type=int, default=12, help="expert episodes per round")
     ap.add_argument("--short", type=int, default=200, help="random-policy episodes per round")
     args = ap.parse_args()
+    print(describe(), flush=True)
     if not have("jax", "minari[create]"):  # Minari's DataCollector needs jax
         return
     tmp = Path(tempfile.mkdtemp(prefix="objnav-bench-"))

@@ -15,6 +15,7 @@ import numpy as np
 from objnav_data.sim import EmbeddedController
 from objnav_data.sim.scene import AGENT_HEIGHT
 from objnav_data.sim.visibility import visible_objects
+from machine import describe  # bench/, the script's directory
 
 ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "MoveAhead")
 
@@ -26,6 +27,7 @@ def main() -> None:
     ap.add_argument("--depth", action="store_true")
     ap.add_argument("--scene", default="Procedural_Train1")
     args = ap.parse_args()
+    print(describe(), flush=True)
     c = EmbeddedController(args.scene, width=args.size, height=args.size, renderDepthImage=args.depth)
     rng = np.random.default_rng(0)
     actions = [ACTIONS[i] for i in rng.integers(0, len(ACTIONS), args.steps)]

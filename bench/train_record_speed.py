@@ -26,6 +26,7 @@ from objnav_data.env import EnvConfig
 from objnav_data.recording.rollouts import RecordConfig, record
 from objnav_train.config import load_config
 from objnav_train.run import train
+from machine import describe  # bench/, the script's directory
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "cnn-cpu.yaml"
 
@@ -63,6 +64,7 @@ def main() -> None:
     ap.add_argument("--writers", nargs="+", default=["process", "thread"], choices=["process", "thread", "inline"])
     ap.add_argument("--record-episodes", type=int, default=2000)
     args = ap.parse_args()
+    print(describe(), flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="objnav-bench-"))
     sides: list[str | None] = [None, *args.writers]
     results: dict = {s: [] for s in sides}

@@ -23,6 +23,7 @@ from objnav_train.config import ReplayConfig, TrainConfig
 from objnav_train.run import train
 
 from on_demand import have  # bench/, the script's directory
+from machine import describe  # bench/, as on_demand
 
 PROFILE = [("env step (sim, rewards, vector env)", "time_env_s"), ("policy forward (rollout)", "time_policy_s"),
            ("storage, RND, bookkeeping (rollout)", "rollout_other"), ("GAE", "time_advantages_s"),
@@ -104,6 +105,7 @@ def main() -> None:
     ap.add_argument("--rollout", type=int, default=32)
     ap.add_argument("--no-sb3", action="store_true")
     args = ap.parse_args()
+    print(describe(), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         base = TrainConfig()
         cfg = replace(base, out=f"{tmp}/live", workers=args.envs, rollout=args.rollout,

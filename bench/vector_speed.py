@@ -17,6 +17,7 @@ import numpy as np
 from objnav_data.env import EnvConfig, episode_set_for, make_env
 from objnav_data.env.rewards import reward_config
 from objnav_data.env.vector import make_vector_env
+from machine import describe  # bench/, the script's directory
 
 
 def sync_vector_env(config: EnvConfig, n: int) -> gym.vector.SyncVectorEnv:
@@ -40,6 +41,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=4096)
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
+    print(describe(), flush=True)
     cfg = EnvConfig(width=64, height=64, procedural_scenes=8, reward=reward_config("explore-till-seen-count"))
     envs = {"BatchedVectorEnv": make_vector_env(cfg, args.envs), "gymnasium SyncVectorEnv": sync_vector_env(cfg, args.envs)}
     for env in envs.values():
