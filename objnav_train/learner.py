@@ -18,6 +18,14 @@ from .ppo import PPOConfig, gae, linear_lr, masked_mean, ppo_losses, sequence_mi
 from .rnd import RND
 
 
+def take_rows(v: torch.Tensor, rows: torch.Tensor, shape: tuple) -> torch.Tensor:
+    """`v[steps, cols]` of a (T, N, ...) tensor, as `rows` = steps * N + cols of its (T * N, ...)
+    view, shaped `shape + v.shape[2:]`: the same values, 17x faster for a minibatch of 64x64 frames
+    (0.23 against 3.97 ms for 512; an index_select copies whole frames, where indexing with two
+    index tensors copies byte by byte)."""
+    return v.reshape(-1, *v.shape[2:]).index_select(0, rows).view(*shape, *v.shape[2:])
+
+
 class Learner:
     def __init__(self, agent: ObjectNavAgent, ppo: PPOConfig, rnd: RND | None, np_rng: np.random.Generator) -> None:
         self.agent, self.cfg, self.rnd, self.np_rng = agent, ppo, rnd, np_rng
@@ -75,7 +83,8 @@ class Learner:
                 starts = torch.tensor([s for _, s in minibatch])
                 steps = starts.view(1, -1) + torch.arange(seq).view(-1, 1)  # (seq, B)
                 cols = envs.view(1, -1).expand(seq, -1)
-                obs = {k: v[steps, cols] for k, v in b.obs.items()}
+                rows = (steps * N + cols).reshape(-1)  # (seq * B) rows of the (T * N) steps
+                obs = {k: take_rows(v, rows, steps.shape) for k, v in b.obs.items()}
                 h0 = b.hidden[starts // seq, envs].unsqueeze(0)  # the state each sequence starts from
                 # the encoder once for both the agent and the RND predictor (which reads it detached)
                 feats = agent.features(obs["rgb"].reshape(-1, *obs["rgb"].shape[2:])) if self.rnd is not None else None
@@ -110,7 +119,7 @@ class Learner:
         sums: dict[str, float] = {}
         for cols in parts:
             cols = torch.as_tensor(cols)
-            obs = {k: v[:, cols] for k, v in b.obs.items()}
+            obs = {k: v.index_select(1, cols) for k, v in b.obs.items()}  # v[:, cols], 5x faster for frames
             logits, _, _ = agent(obs, b.hidden[:, cols], b.starts[:, cols])
             out = bc_loss(logits, b.actions[:, cols], b.weights[:, cols], b.mask[:, cols])
             grad_norm = self._step(out["total"], list(agent.parameters()))

@@ -92,3 +92,21 @@ def test_sequence_minibatches_cover_every_sequence_once():
     assert len(batches) == 4 and all(len(b) == 4 for b in batches)
     with pytest.raises(ValueError, match="multiple"):
         sequence_minibatches(30, 2, 8, 2, rng)
+
+
+def test_take_rows_gathers_what_two_index_tensors_gather():
+    from objnav_train.learner import take_rows
+
+    g = torch.Generator().manual_seed(0)
+    T, N, seq = 16, 5, 4
+    rgb = torch.randint(0, 256, (T, N, 6, 7, 3), dtype=torch.uint8, generator=g)
+    goal = torch.randint(0, 12, (T, N), generator=g)
+    for minibatch in sequence_minibatches(T, N, seq, 3, np.random.default_rng(1)):
+        envs = torch.tensor([e for e, _ in minibatch])
+        starts = torch.tensor([s for _, s in minibatch])
+        steps = starts.view(1, -1) + torch.arange(seq).view(-1, 1)
+        cols = envs.view(1, -1).expand(seq, -1)
+        rows = (steps * N + cols).reshape(-1)
+        for v in (rgb, goal, rgb.float().permute(1, 0, 2, 3, 4).contiguous().permute(1, 0, 2, 3, 4)):  # not contiguous
+            got = take_rows(v, rows, steps.shape)
+            assert got.dtype == v.dtype and torch.equal(got, v[steps, cols])
