@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import os
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+
+RECENT = 100  # finished training episodes the progress line averages over
 
 
 def progress_bar(frac: float, width: int = 30) -> str:
@@ -31,7 +35,9 @@ class RunLog:
         self._written = 0.0
         self.rows: list[dict] = []
         self.val_rows: list[dict] = []
-        self.episodes: list[dict] = []  # finished training episodes (live), for the progress line
+        # the last RECENT finished training episodes (live), for the progress line; only those: a
+        # 1M-step run of the CPU default ends ~430k episodes, whose infos held ~1 GB when all were kept
+        self.episodes: deque[dict] = deque(maxlen=RECENT)
         self.t_start = time.perf_counter()
         self.steps_at_start = 0
 
@@ -69,7 +75,7 @@ class RunLog:
             self.log(f"{head}{row['env_steps']} recorded steps  {rate:,.0f} samples/s  pass {row['replay_pass']}  "
                      f"loss {row['loss_total']:.3f}  {extra}  waiting for data {100 * row['replay_wait_fraction']:.0f}%")
             return
-        recent = self.episodes[-100:]
+        recent = self.episodes
         succ = np.mean([e["success"] for e in recent]) if recent else float("nan")
         spl = np.mean([e["spl"] for e in recent]) if recent else float("nan")
         self.log(f"{head}{row['env_steps']} steps  {rate:,.0f} steps/s  success {succ:.2f}  SPL {spl:.2f} "

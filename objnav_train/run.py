@@ -164,7 +164,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
                            replay_wait_fraction=waited / total_s)
             else:
                 collect_s, collect_steps = collect_s + t1 - t0, collect_steps + batch.n_steps
-                runlog.episodes += collected
+                runlog.episodes.extend(collected)
                 row.update(episode_means(collected), env_steps_per_s=batch.n_steps / (t1 - t0),
                            learner_samples_per_s=batch.n_steps * passes / learn_s,
                            intrinsic_reward=float(sampler.rewards_i.mean()),

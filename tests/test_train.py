@@ -162,3 +162,15 @@ def test_encoder_taken_from_another_run_and_frozen(tmp_path):
         assert not torch.equal(after[k], start[k]) and not torch.equal(after[k], src[k]), k
     assert train_main(["--config", str(cfg), "--out", str(tmp_path / "x"), "--steps", "32",
                        "--init-encoder", str(tmp_path / "nowhere"), *SMALL]) == 2
+
+
+def test_the_progress_line_keeps_only_the_episodes_it_averages(tmp_path):
+    from objnav_train.metrics import RECENT, RunLog
+
+    lines: list[str] = []
+    runlog = RunLog(tmp_path, n_updates=3, log=lines.append)
+    for first, end in ((0, 100), (100, 200), (200, 250)):  # three updates' episodes; successes from 200 on
+        runlog.episodes.extend({"success": float(k >= 200), "spl": 0.5 * (k >= 200)} for k in range(first, end))
+    assert len(runlog.episodes) == RECENT == 100  # a long run's episodes are not all held
+    runlog.progress({"update": 3, "env_steps": 1000, "loss_total": 0.1}, replay=False)
+    assert "success 0.50  SPL 0.25 (last 100 episodes)" in lines[-1]
