@@ -21,7 +21,7 @@ from .batch import Batch
 from .models import ObjectNavAgent
 from .rnd import IntrinsicRewards
 from .training_recorder import TrainingRecorder
-from .vector_info import env_info
+from .vector_info import env_infos
 
 
 MAX_RECOLLECTS = 20  # attempts at one rollout on a vector env that loses workers
@@ -137,8 +137,8 @@ class LiveSampler:
                 if self.recorder is not None:
                     self.recorder.step(action.numpy(), obs, term, trunc, infos, dist.probs.numpy(),
                                        values[0].numpy(), self.logp[t].numpy(), extra)
-                for i in np.flatnonzero(done):
-                    finished.append(env_info(infos["final_info"], int(i)))
+                if done.any():
+                    finished += env_infos(infos["final_info"], np.flatnonzero(done).tolist())
                 next_obs = obs_to_torch(obs)
                 next_start = torch.as_tensor(done, dtype=torch.float32)
             _, last_values, _ = agent({k: v[None] for k, v in next_obs.items()},

@@ -95,6 +95,30 @@ def test_batch_infos_masks_and_types():
     assert mixed["f"].dtype == bool and mixed["f"].tolist() == [True, False]
 
 
+def test_env_infos_give_back_the_infos_that_were_batched():
+    from objnav_train.vector_info import env_infos
+
+    envs = [make_env(CFG, seed=k) for k in range(4)]
+    infos = [env.reset(seed=k)[1] for k, env in enumerate(envs)]  # the start's keys
+    rng = np.random.default_rng(3)
+    mixed = 0
+    for _ in range(30):  # step infos, some with an episode's end keys, mixed with reset infos
+        for k, env in enumerate(envs):
+            _, _, term, trunc, info = env.step(int(rng.choice(6, p=[0.3, 0.1, 0.1, 0.0, 0.0, 0.5])))  # Stop: half
+            if term or trunc:  # the end's info (its metrics) or the next episode's start
+                start = env.reset()[1]
+                info = info if rng.random() < 0.5 else start
+            infos[k] = info
+        batched = batch_infos(infos + [None])  # and an env without an info
+        mixed += "_episode_end" in batched and "_episode_start" in batched
+        for rows in ([0, 1, 2, 3], [3, 1], [2]):
+            got = env_infos(batched, rows)
+            assert got == [infos[i] for i in rows]  # numbers come back as Python numbers, records as they were
+            assert all(type(g[k]) is type(infos[i][k]) for g, i in zip(got, rows) for k in g)
+        assert env_infos(batched, [4]) == [{}]
+    assert mixed  # some steps held an end and a start, each in some envs' infos only
+
+
 def test_resume_on_the_in_process_path_is_exact(tmp_path):
     from objnav_train.config import TrainConfig
     from objnav_train.ppo import PPOConfig
