@@ -629,7 +629,7 @@ class EmbeddedController:
                                self.visibility_distance, self._visible)
         d = _distances(cur.centres, self.x, AGENT_HEIGHT, self.z).tolist()
         vis = self._visible.tolist()
-        objects = []  # each object's dict copied, then its two fields set: 5.7 us for 24 objects against 8.3 with {**o, ...}
+        objects = []  # each object's dict copied, its two fields set: 24 objects in 5.7 us, 8.3 with {**o, ...}
         for o, v, dist in zip(cur.static_objects, vis, d):
             o = o.copy()
             o["visible"], o["distance"] = v, dist
