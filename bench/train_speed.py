@@ -4,7 +4,7 @@ config (collect + learn, 4 epochs), collection alone, learner samples/s, a profi
 feed-forward) and sb3-contrib's RecurrentPPO (LSTM) on the same envs, rollout, minibatches and
 epochs as the yardsticks, in the same run; then replay PPO and BC on a recording of a live run.
 
-Run: .venv/bin/python bench/train_speed.py [--updates 30] [--envs 32] [--rollout 32] [--no-sb3]
+Run: .venv/bin/python bench/train_speed.py [--updates 30] [--envs 32] [--rollout 32] [--no-sb3] [--init CHECKPOINT]
 SB3 and sb3-contrib are installed into the venv on demand (pip), for this bench only.
 Prints figures; asserts nothing.
 """
@@ -104,13 +104,15 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=32)
     ap.add_argument("--rollout", type=int, default=32)
     ap.add_argument("--no-sb3", action="store_true")
+    ap.add_argument("--init", help="start from this checkpoint's weights (e.g. the 1M-step run's last, whose "
+                    "episodes are ~2 steps: the regime most of a long run is in, resets in most env steps)")
     args = ap.parse_args()
     print(describe(), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         base = TrainConfig()
         cfg = replace(base, out=f"{tmp}/live", workers=args.envs, rollout=args.rollout,
                       steps=args.envs * args.rollout * args.updates, checkpoint_every=10**6, val_episodes=2,
-                      env=replace(base.env, reward=reward_config("explore-till-seen-count")))
+                      env=replace(base.env, reward=reward_config("explore-till-seen-count")), init=args.init)
         r = live(cfg)
         print(f"objnav-train, CPU default (cnn {cfg.model.cnn_encoder} encoder, GRU {cfg.model.hidden}, "
               f"{cfg.env.width}x{cfg.env.height}, {cfg.workers} envs {cfg.vector} x {cfg.rollout} steps, "
