@@ -15,15 +15,14 @@ def describe() -> str:
     info: dict[str, str] = {}
     flags: set[str] = set()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in Path("/proc/cpuinfo").read_text().splitlines():  # the first processor's block is enough
             key, _, value = line.partition(":")
             key, value = key.strip(), value.strip()
             if key == "flags":
                 flags = set(value.split())
-            elif key in ("model name", "cpu family", "model") and key not in info:
-                info[key] = value
-            if key == "flags" and info:
                 break
+            if key in ("model name", "cpu family", "model"):
+                info[key] = value
     except OSError:  # not Linux: what the platform module knows
         info["model name"] = platform.processor() or platform.machine()
     parts = [info.get("model name", "unknown CPU")]

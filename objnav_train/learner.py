@@ -84,22 +84,26 @@ class Learner:
                 steps = starts.view(1, -1) + torch.arange(seq).view(-1, 1)  # (seq, B)
                 cols = envs.view(1, -1).expand(seq, -1)
                 rows = (steps * N + cols).reshape(-1)  # (seq * B) rows of the (T * N) steps
-                obs = {k: take_rows(v, rows, steps.shape) for k, v in b.obs.items()}
+
+                def take(v: torch.Tensor) -> torch.Tensor:  # v[steps, cols] of a (T, N, ...) tensor
+                    return take_rows(v, rows, steps.shape)
+
+                obs = {k: take(v) for k, v in b.obs.items()}
                 h0 = b.hidden[starts // seq, envs].unsqueeze(0)  # the state each sequence starts from
                 # the encoder once for both the agent and the RND predictor (which reads it detached)
                 feats = agent.features(obs["rgb"].reshape(-1, *obs["rgb"].shape[2:])) if self.rnd is not None else None
-                logits, values, _ = agent(obs, h0, b.starts[steps, cols] * (steps > starts.view(1, -1)).float(), feats)
+                logits, values, _ = agent(obs, h0, take(b.starts) * (steps > starts.view(1, -1)).float(), feats)
                 dist = Categorical(logits=logits)
-                a = adv[steps, cols]
-                m = b.mask[steps, cols] if b.mask is not None else None
+                a = take(adv)
+                m = take(b.mask) if b.mask is not None else None
                 if cfg.normalize_advantages:
                     if m is None:
                         a = (a - a.mean()) / (a.std() + 1e-8)
                     else:
                         mu = masked_mean(a, m)
                         a = (a - mu) / (masked_mean((a - mu) ** 2, m).sqrt() + 1e-8)
-                out = ppo_losses(dist.log_prob(b.actions[steps, cols]), b.logp[steps, cols], a, values,
-                                 b.values[steps, cols], returns[steps, cols], dist.entropy(), cfg, m)
+                out = ppo_losses(dist.log_prob(take(b.actions)), take(b.logp), a, values, take(b.values),
+                                 take(returns), dist.entropy(), cfg, m)
                 loss = cfg.value_coef * out["value"] if warmup else out["total"]
                 if self.rnd is not None:  # the predictor learns the target on this minibatch's frames
                     out["rnd"] = self.rnd.error(feats).mean()
