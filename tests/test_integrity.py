@@ -16,7 +16,7 @@ from mcap.stream_reader import StreamReader
 
 from objnav_data.cli.main import main as data_main
 from objnav_data.cli.record import main as record_main
-from objnav_data.recording.crc import crc32_combine
+from objnav_data.recording.crc import crc32, crc32_combine
 from objnav_data.recording.mcap_scan import RECORD_NAMES
 from objnav_data.recording.reader import Recording, RecordingError, build_index, read_episode
 from objnav_data.recording.repair import file_state, verify
@@ -56,11 +56,14 @@ def copy_recording(src: Path, dst: Path) -> Path:
     return dst
 
 
-def test_crc32_combine_matches_zlib():
+def test_the_crc_is_zlibs_and_combines_as_it():
+    """MCAP's CRC is zlib's CRC-32: the faster library's must agree, continued and combined alike."""
     rng = np.random.default_rng(0)
     for n in (0, 1, 3, 64, 4097, 150_528):
         a, b = rng.bytes(int(rng.integers(0, 100))), rng.bytes(n)
-        assert crc32_combine(zlib.crc32(a), zlib.crc32(b), len(b)) == zlib.crc32(a + b)
+        assert crc32(b) == zlib.crc32(b) and crc32(b, 12345) == zlib.crc32(b, 12345)
+        assert crc32(memoryview(b)[1:]) == zlib.crc32(b[1:])
+        assert crc32_combine(crc32(a), crc32(b), len(b)) == zlib.crc32(a + b)
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])

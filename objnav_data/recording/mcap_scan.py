@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import mmap
 import struct
-import zlib
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
-from objnav_data.recording.crc import crc32_combine
+from objnav_data.recording.crc import crc32, crc32_combine
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
@@ -124,7 +123,7 @@ class Scan:
     # ----- the data section -----
     def _top(self) -> Iterator[tuple[str, str, memoryview, int]]:
         buf, end = self._buf, len(self._buf)
-        crc = zlib.crc32(buf[:8]) if self.check_crc else None  # of the data section so far; None: unknown
+        crc = crc32(buf[:8]) if self.check_crc else None  # of the data section so far; None: unknown
         pos = 8
         while True:
             if pos + 9 > end:
@@ -171,7 +170,7 @@ class Scan:
                 if not self._outside_record(op, pos, stop):
                     crc = None
                 elif crc is not None:
-                    crc = zlib.crc32(buf[pos:stop], crc)
+                    crc = crc32(buf[pos:stop], crc)
             pos = stop
 
     def _chunk(self, pos: int, stop: int):
@@ -191,7 +190,7 @@ class Scan:
             return False, 0
         computed = 0
         if self.check_crc:
-            computed = zlib.crc32(records)
+            computed = crc32(records)
             if stored != 0 and computed != stored:
                 self._damage(pos, "Chunk", f"CRC mismatch (stored {stored:08x}, computed {computed:08x}); its "
                                            "messages are skipped")
@@ -233,9 +232,9 @@ class Scan:
         stored = _CHUNK_FIXED.unpack_from(buf, pos + 9)[3]
         compression, p = _string(buf, pos + 9 + _CHUNK_FIXED.size)
         if compression or stored == 0:  # compressed: its bytes are few; no CRC: an old file, none to check
-            return zlib.crc32(buf[pos:stop], crc) if stored else None
+            return crc32(buf[pos:stop], crc) if stored else None
         head_end = p + 8
-        return crc32_combine(zlib.crc32(buf[pos:head_end], crc), chunk_crc, stop - head_end)
+        return crc32_combine(crc32(buf[pos:head_end], crc), chunk_crc, stop - head_end)
 
     def _outside_record(self, op: int, pos: int, stop: int) -> bool:
         """A record of the data section outside the chunks; False when it is damaged."""
@@ -352,7 +351,7 @@ class Scan:
                                                                     f"{offsets_start}) are out of order")
             return
         if self.check_crc and stored != 0:
-            computed = zlib.crc32(buf[summary_start:f + 25])
+            computed = crc32(buf[summary_start:f + 25])
             if computed != stored:
                 self._summary_problem = Problem("damaged", "summary", summary_start,
                                                 f"summary CRC mismatch (stored {stored:08x}, computed {computed:08x})")
@@ -486,6 +485,6 @@ def summary_crc_ok(f) -> bool:
         return True
     start = summary_start or foot
     f.seek(start)
-    ok = zlib.crc32(f.read(foot + 25 - start)) == stored
+    ok = crc32(f.read(foot + 25 - start)) == stored
     f.seek(0)
     return ok

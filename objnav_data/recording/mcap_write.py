@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import os
 import struct
-import zlib
 from collections import defaultdict
 
-from objnav_data.recording.crc import crc32_combine
+from objnav_data.recording.crc import crc32, crc32_combine
 
 MAGIC = b"\x89MCAP0\r\n"
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
@@ -47,8 +46,8 @@ def _record(op: int, content: bytes) -> bytes:
 
 class McapWriter:
     """`register_schema`, `register_channel`, `add_message`, `flush`, `finish` on an unbuffered
-    binary file, in the caller's thread (the recorder's writer thread, when it has one: zlib, zstd,
-    lz4 and `writev` release the GIL)."""
+    binary file, in the caller's thread (the recorder's writer thread, when it has one: ISA-L's CRC,
+    zstd, lz4 and `writev` release the GIL)."""
 
     def __init__(self, file, compression: str = "", profile: str = "", library: str = "objnav") -> None:
         if compression not in ("", "zstd", "lz4"):
@@ -144,7 +143,7 @@ class McapWriter:
         """Write `parts` in order; `crc=False` when the caller has added them to the data CRC itself."""
         if crc:
             for p in parts:
-                self._data_crc = zlib.crc32(p, self._data_crc)
+                self._data_crc = crc32(p, self._data_crc)
         for k in range(0, len(parts), _IOV_MAX):
             group = parts[k:k + _IOV_MAX]
             left = sum(len(p) for p in group)
@@ -162,7 +161,7 @@ class McapWriter:
         parts, uncompressed, chunk_index, t0, t1 = chunk
         if self.compression:
             raw = b"".join(parts)
-            chunk_crc = zlib.crc32(raw)
+            chunk_crc = crc32(raw)
             if self.compression == "zstd":
                 if self._compressor is None:
                     import zstandard
@@ -178,9 +177,9 @@ class McapWriter:
             body, compressed = parts, uncompressed
             chunk_crc = 0
             for p in body:  # each frame byte is read once for both CRCs
-                chunk_crc = zlib.crc32(p, chunk_crc)
+                chunk_crc = crc32(p, chunk_crc)
         for p in pending:
-            self._data_crc = zlib.crc32(p, self._data_crc)
+            self._data_crc = crc32(p, self._data_crc)
         fields = (_U64.pack(t0) + _U64.pack(t1) + _U64.pack(uncompressed)
                   + _U32.pack(chunk_crc) + _str(self.compression) + _U64.pack(compressed))
         chunk_start = self._offset + sum(len(p) for p in pending)
@@ -194,13 +193,13 @@ class McapWriter:
             pos += len(rec)
             indexes.append(rec)
         if self.compression:
-            crc = zlib.crc32(chunk_head, self._data_crc)
+            crc = crc32(chunk_head, self._data_crc)
             for p in body:
-                crc = zlib.crc32(p, crc)
+                crc = crc32(p, crc)
         else:
-            crc = crc32_combine(zlib.crc32(chunk_head, self._data_crc), chunk_crc, uncompressed)
+            crc = crc32_combine(crc32(chunk_head, self._data_crc), chunk_crc, uncompressed)
         for rec in indexes:
-            crc = zlib.crc32(rec, crc)
+            crc = crc32(rec, crc)
         self._data_crc = crc
         self._write([*pending, chunk_head, *body, *indexes], crc=False)
         chunk_length = len(chunk_head) + compressed
@@ -233,7 +232,7 @@ class McapWriter:
         summary_offset_start = pos
         parts += offsets
         footer_head = _REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(summary_offset_start)
-        crc = zlib.crc32(b"".join(parts) + footer_head)
+        crc = crc32(b"".join(parts) + footer_head)
         parts.append(footer_head + _U32.pack(crc))
         parts.append(MAGIC)
         self._write(parts, crc=False)
