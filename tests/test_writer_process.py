@@ -19,6 +19,7 @@ from objnav_data.env import EnvConfig, make_env
 from objnav_data.env.policies import RandomPolicy
 from objnav_data.env.vector import make_vector_env
 from objnav_data.errors import ObjnavError
+from objnav_data.recording import frame_ring
 from objnav_data.recording.lock import writer_of
 from objnav_data.recording.reader import Recording, read_episode
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter
@@ -27,8 +28,8 @@ from objnav_train.training_recorder import TrainingRecorder
 SIZE = 32
 
 
-def record_random(out: Path, writer: str, n: int = 6) -> None:
-    env = make_env(split="val", procedural_scenes=2, episodes_per_scene=6, width=SIZE, height=SIZE,
+def record_random(out: Path, writer: str, n: int = 6, size: int = SIZE) -> None:
+    env = make_env(split="val", procedural_scenes=2, episodes_per_scene=6, width=size, height=size,
                    order="sequential", reward="explore-till-seen-count", max_steps=12)
     w = RecordingWriter(out, RecorderOptions(writer=writer, flush_every=2), meta={"test": True})
     for k in range(n):
@@ -49,9 +50,14 @@ def ids(out: Path) -> list[str]:
     return sorted(e.record_id for e in Recording(out).episodes(frames=False))
 
 
-def test_same_files_as_the_inline_writer(tmp_path):
-    record_random(tmp_path / "process", "process")
-    record_random(tmp_path / "inline", "inline")
+@pytest.mark.parametrize("size, ring", [(SIZE, None), (64, 40_000)])
+def test_same_files_as_the_inline_writer(tmp_path, monkeypatch, size, ring):
+    """At 32x32 the frames travel in the messages; at 64x64 through the shared ring, here one of
+    three frames, so the recorder waits for the child again and again and the ring laps."""
+    if ring:
+        monkeypatch.setattr(frame_ring, "CAPACITY", ring)
+    record_random(tmp_path / "process", "process", size=size)
+    record_random(tmp_path / "inline", "inline", size=size)
     # every decoded value but the wall-clock log times (tests/behaviour_digest.py)
     assert len(ids(tmp_path / "process")) == 6
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
@@ -62,9 +68,9 @@ def test_same_files_as_the_inline_writer(tmp_path):
     assert writer_of(tmp_path / "process") is None  # the child held the lock too, and let it go
 
 
-def record_vector(out: Path, writer: str, steps: int = 20) -> None:
+def record_vector(out: Path, writer: str, steps: int = 20, size: int = SIZE) -> None:
     """A vector env's rollouts through `TrainingRecorder` (one `step_all` a vector step)."""
-    envs = make_vector_env(EnvConfig(width=SIZE, height=SIZE, procedural_scenes=2, episodes_per_scene=6,
+    envs = make_vector_env(EnvConfig(width=size, height=size, procedural_scenes=2, episodes_per_scene=6,
                                      max_steps=6), 4)
     rng = np.random.default_rng(0)
     obs, infos = envs.reset(seed=[0, 1, 2, 3])
@@ -80,9 +86,14 @@ def record_vector(out: Path, writer: str, steps: int = 20) -> None:
     envs.close()
 
 
-def test_a_vector_step_as_one_message_writes_what_each_episode_would(tmp_path):
-    record_vector(tmp_path / "process", "process")
-    record_vector(tmp_path / "thread", "thread")
+@pytest.mark.parametrize("size, ring", [(SIZE, None), (64, 120_000)])
+def test_a_vector_step_as_one_message_writes_what_each_episode_would(tmp_path, monkeypatch, size, ring):
+    """The env's (4, 64, 64, 3) frames of a step through a ring of two such steps: the env reuses
+    its buffer, so what the child writes must be what each step showed."""
+    if ring:
+        monkeypatch.setattr(frame_ring, "CAPACITY", ring)
+    record_vector(tmp_path / "process", "process", size=size)
+    record_vector(tmp_path / "thread", "thread", size=size)
     assert len(ids(tmp_path / "process")) >= 8
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "thread")
     parts = sorted(p.name for p in (tmp_path / "process" / "episodes").glob(".*.part"))
@@ -129,11 +140,13 @@ def test_a_dead_child_is_one_clear_error(tmp_path):
     env.close()
 
 
-def test_sigkill_of_the_recorder_keeps_every_finished_episode(tmp_path):
-    """The recording process killed: the child writes what the pipe holds, leaves the episode in
-    flight a `.part`, and holds the writer lock until it is done; repair then ends the cut one."""
+@pytest.mark.parametrize("size", [SIZE, 64])
+def test_sigkill_of_the_recorder_keeps_every_finished_episode(tmp_path, size):
+    """The recording process killed: the child writes what the pipe holds (its frames in the
+    shared ring at 64x64), leaves the episode in flight a `.part`, and holds the writer lock until
+    it is done; repair then ends the cut one."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "60", "--size", str(SIZE),
+    cmd = [sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "60", "--size", str(size),
            "--policy", "expert", "--num-scenes", "1", "--flush-every", "2", "--writer", "process"]
     kill_when(cmd, lambda: (out / "episodes").exists() and len(list((out / "episodes").glob("*.mcap"))) >= 3,
               timeout=120, poll=0.005)

@@ -421,7 +421,7 @@ class ProcessEpisode:
 
     def step(self, action: int, obs: dict, record: StepRecord, end: EpisodeEnd | None = None,
              policy_out: dict | None = None) -> bool:
-        self._process.step(self.record_id, int(action), owned(obs), record, end, owned(policy_out))
+        self._process.step(self.record_id, int(action), obs, record, end, policy_out)  # it copies them
         return self.ended(record, end)
 
     def ended(self, record: StepRecord, end: EpisodeEnd | None) -> bool:
@@ -529,7 +529,7 @@ class RecordingWriter:
         if self.options.writer == "process":
             if self._process is None:
                 self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd)
-            return ProcessEpisode(self._process, record_id, start, owned(obs), first, policy, seed)
+            return ProcessEpisode(self._process, record_id, start, obs, first, policy, seed)
         if self._thread is None and self.options.writer == "thread":
             self._thread = WriterThread()
         if self._thread is None:

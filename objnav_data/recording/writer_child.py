@@ -1,6 +1,7 @@
 """The writer process's side (`writer_process.WriterProcess` starts it as `python -m
-objnav_data.recording.writer_child JOBS_FD REPLIES_FD DIR`): batches of messages from the pipe
-turned into episode files by `EpisodeWriter`s, in order, until told to stop or the parent is gone."""
+objnav_data.recording.writer_child JOBS_FD REPLIES_FD RING_FD RING_BYTES DIR`): batches of
+messages from the pipe, their frames from the shared ring (`frame_ring`), turned into episode files
+by `EpisodeWriter`s, in order, until told to stop or the parent is gone."""
 
 from __future__ import annotations
 
@@ -11,10 +12,11 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 
 from objnav_data.errors import ObjnavError
+from objnav_data.recording.frame_ring import RingReader
 from objnav_data.recording.writer import EpisodeWriter, batch_row
 
 
-def _serve(jobs: Connection, replies: Connection) -> None:
+def _serve(jobs: Connection, replies: Connection, ring: RingReader) -> None:
     """The child: run the batches of messages until told to stop or the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when the recording closes
 
@@ -44,6 +46,11 @@ def _serve(jobs: Connection, replies: Connection) -> None:
             break
         if batch is None:
             break
+        # the batch's frames copied out of the ring at once: its room is given back before the work
+        read_to = ring.read_to
+        batch = [ring.restore(message) for message in batch]
+        if ring.read_to > read_to:
+            say(("released", ring.read_to))
         written.clear()
         for message in batch:
             kind = message[0]
@@ -94,4 +101,5 @@ def _picklable(exc: BaseException) -> BaseException:
 
 
 if __name__ == "__main__":
-    _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False))
+    _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False),
+           RingReader(int(sys.argv[3]), int(sys.argv[4])))

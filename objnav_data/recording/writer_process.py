@@ -1,11 +1,9 @@
 """The recorder's writer process (`RecorderOptions(writer="process")`): every episode file of a
 recording made in a child process (`writer_child.py`), so its Python (protobuf messages, MCAP
 records, CRCs, compression) runs on the other core under its own GIL instead of contending with
-the stepping thread for this one. The stepping side only pickles each step (its frame, its
-records) into a pipe, or a vector env's step as one message (`step_all`). That pays where frames
-are small and the writer's Python is most of its work: training at 64x64, 4.5-step episodes, +29%
-against the thread's +39% (bench/train_record_speed.py); at 224x224 the writer thread costs less
-(data/README), and a fresh interpreter takes ~1.5 s to start.
+the stepping thread for this one. The stepping side copies each step's frames into shared
+memory the child maps (`frame_ring`) and pickles the rest (its records) into a pipe, or a vector
+env's step as one message (`step_all`). A fresh interpreter takes ~1.5 s to start.
 
 Crash safety as the thread's: a step reaches the pipe at the latest with the next `BATCH`
 messages, and an episode's last step at once, so a kill of this process loses at most the steps
@@ -22,7 +20,10 @@ import sys
 from dataclasses import replace
 from multiprocessing.connection import Connection
 
+import numpy as np
+
 from objnav_data.errors import ObjnavError
+from objnav_data.recording.frame_ring import MIN_BYTES, RingWriter
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 BATCH = 16  # messages held back at most before they go down the pipe together
@@ -40,8 +41,10 @@ class WriterProcess:
         jobs_in, jobs_out = os.pipe()
         replies_in, replies_out = os.pipe()
         _widen(jobs_out)
-        fds = (jobs_in, replies_out) + ((lock_fd,) if lock_fd is not None else ())
+        self._ring = RingWriter()
+        fds = (jobs_in, replies_out, self._ring.fd) + ((lock_fd,) if lock_fd is not None else ())
         self._proc = subprocess.Popen([sys.executable, "-m", CHILD, str(jobs_in), str(replies_out),
+                                       str(self._ring.fd), str(self._ring.capacity),
                                        os.fspath(episodes_dir)],  # the directory too, for `ps`
                                       pass_fds=fds, stdin=subprocess.DEVNULL,
                                       env={**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, sys.path))})
@@ -80,9 +83,29 @@ class WriterProcess:
 
     def _put(self, message: tuple, now: bool) -> None:
         self.check()
+        message = self._own(message)  # first: waiting for room in the ring sends what is pending
         self._pending.append(message)
         if now or len(self._pending) >= BATCH:
             self._send()
+
+    def _own(self, message: tuple) -> tuple:
+        """`message` with its dicts' large arrays copied into the ring (a `RingArray` in their
+        place) and their other writeable arrays copied: the caller may reuse its buffers."""
+        if not any(type(part) is dict for part in message):
+            return message
+        return tuple({k: self._owned(v) if isinstance(v, np.ndarray) else v for k, v in part.items()}
+                     if type(part) is dict else part for part in message)
+
+    def _owned(self, array: np.ndarray):
+        if array.nbytes >= MIN_BYTES and not array.dtype.hasobject and self._ring.fits(array):
+            token = self._ring.place(array)
+            while token is None:  # the child has not read that far yet
+                self._send()
+                if (token := self._ring.place(array)) is None:
+                    self._replies(until_released=self._ring.released + 1)
+                    token = self._ring.place(array)
+            return token
+        return np.array(array) if array.flags.writeable else array
 
     def _send(self) -> None:
         if not self._pending:
@@ -94,13 +117,17 @@ class WriterProcess:
             self._died()
         self._replies()
 
-    def _replies(self, until_synced: int = 0) -> None:
-        """Take in what the child reported (files written, an error, syncs answered), waiting until
-        it has answered `until_synced` syncs in all."""
+    def _replies(self, until_synced: int = 0, until_released: int = 0) -> None:
+        """Take in what the child reported (files written, how far it has read the ring, an error,
+        syncs answered), waiting until it has answered `until_synced` syncs in all and read the
+        ring up to `until_released`."""
+        ring = self._ring
         try:
-            while self._synced < until_synced or self._replies_in.poll():
+            while self._synced < until_synced or ring.released < until_released or self._replies_in.poll():
                 kind, value = self._replies_in.recv()
-                if kind == "written":
+                if kind == "released":
+                    ring.released = max(ring.released, value)
+                elif kind == "written":
                     self.written.update(value)
                 elif kind == "error":
                     self._error = value
@@ -144,6 +171,7 @@ class WriterProcess:
         self._jobs.close()
         self._proc.wait()
         self._replies_in.close()
+        self._ring.close()
 
 
 def _widen(fd: int) -> None:

@@ -1,0 +1,57 @@
+"""The shared-memory ring that carries frames to the recorder's writer process: arrays come out as
+they went in, in order, and nothing the reader has not taken is ever overwritten."""
+
+import numpy as np
+
+from objnav_data.recording.frame_ring import RingArray, RingReader, RingWriter
+
+
+def pair(capacity: int) -> tuple[RingWriter, RingReader]:
+    w = RingWriter(capacity)
+    return w, RingReader(w.fd, capacity)
+
+
+def test_arrays_come_out_as_they_went_in():
+    w, r = pair(1 << 20)
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8), rng.random((64, 64, 1), dtype=np.float32),
+              rng.integers(0, 256, (4, 48, 48, 3), dtype=np.uint8)[:, ::2, 1:],  # not contiguous
+              rng.normal(size=(32, 1)).astype(">f8")]  # another byte order
+    tokens = [w.place(f) for f in frames]
+    assert all(type(t) is RingArray for t in tokens)
+    for f, t in zip(frames, tokens):
+        out = r.take(t)
+        assert out.dtype == f.dtype and out.shape == f.shape and np.array_equal(out, f)
+        out[...] = 0  # a copy: the ring is the writer's to reuse
+    assert r.read_to == w.head
+    w.close()
+
+
+def test_a_full_ring_refuses_until_read_and_never_overwrites_what_is_unread():
+    w, r = pair(10_000)
+    frames = [np.full(3_000, k, np.uint8) for k in range(6)]
+    tokens = [w.place(f) for f in frames[:3]]
+    assert w.place(frames[3]) is None  # 9,024 bytes in use of 10,000
+    assert np.array_equal(r.take(tokens[0]), frames[0])
+    w.released = r.read_to
+    t3 = w.place(frames[3])  # the tail of the ring is too short: on at the start of the next lap
+    assert t3 is not None and t3.offset == 0
+    assert w.place(frames[4]) is None  # frames 1 and 2 are still unread
+    assert np.array_equal(r.take(tokens[1]), frames[1]) and np.array_equal(r.take(tokens[2]), frames[2])
+    w.released = r.read_to
+    t4 = w.place(frames[4])
+    assert t4 is not None
+    assert np.array_equal(r.take(t3), frames[3]) and np.array_equal(r.take(t4), frames[4])
+    assert not w.fits(np.zeros(10_001, np.uint8)) and w.fits(np.zeros(9_984, np.uint8))
+    w.close()
+
+
+def test_a_message_gets_its_arrays_back():
+    w, r = pair(1 << 16)
+    frame = np.arange(12_288, dtype=np.uint8).reshape(64, 64, 3)
+    message = ("step", "id", 3, {"rgb": w.place(frame), "goal": 2}, None, None, {"log_prob": -0.5})
+    out = r.restore(message)
+    assert out[:3] == ("step", "id", 3) and out[3]["goal"] == 2 and np.array_equal(out[3]["rgb"], frame)
+    assert out[6] == {"log_prob": -0.5}
+    assert r.restore(("sync",)) == ("sync",)
+    w.close()
