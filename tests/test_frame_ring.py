@@ -3,7 +3,7 @@ they went in, in order, and nothing the reader has not taken is ever overwritten
 
 import numpy as np
 
-from objnav_data.recording.frame_ring import RingArray, RingReader, RingWriter
+from objnav_data.recording.frame_ring import RingArray, RingReader, RingWriter, ring_bytes
 
 
 def pair(capacity: int) -> tuple[RingWriter, RingReader]:
@@ -42,7 +42,9 @@ def test_a_full_ring_refuses_until_read_and_never_overwrites_what_is_unread():
     t4 = w.place(frames[4])
     assert t4 is not None
     assert np.array_equal(r.take(t3), frames[3]) and np.array_equal(r.take(t4), frames[4])
-    assert not w.fits(np.zeros(10_001, np.uint8)) and w.fits(np.zeros(9_984, np.uint8))
+    assert ring_bytes(frames[0]) == 3_008  # aligned to 64 bytes
+    w.released = w.head
+    assert w.place(np.zeros(10_001, np.uint8)) is None  # larger than the ring: never
     w.close()
 
 

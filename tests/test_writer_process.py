@@ -28,8 +28,8 @@ from objnav_train.training_recorder import TrainingRecorder
 SIZE = 32
 
 
-def record_random(out: Path, writer: str, n: int = 6, size: int = SIZE) -> None:
-    env = make_env(split="val", procedural_scenes=2, episodes_per_scene=6, width=size, height=size,
+def record_random(out: Path, writer: str, n: int = 6, size: int = SIZE, depth: bool = False) -> None:
+    env = make_env(split="val", procedural_scenes=2, episodes_per_scene=6, width=size, height=size, depth=depth,
                    order="sequential", reward="explore-till-seen-count", max_steps=12)
     w = RecordingWriter(out, RecorderOptions(writer=writer, flush_every=2), meta={"test": True})
     for k in range(n):
@@ -50,14 +50,18 @@ def ids(out: Path) -> list[str]:
     return sorted(e.record_id for e in Recording(out).episodes(frames=False))
 
 
-@pytest.mark.parametrize("size, ring", [(SIZE, None), (64, 40_000)])
-def test_same_files_as_the_inline_writer(tmp_path, monkeypatch, size, ring):
+@pytest.mark.parametrize("size, ring, depth", [(SIZE, None, False), (64, 40_000, False), (64, 50_000, True),
+                                               (64, 20_000, True)])
+def test_same_files_as_the_inline_writer(tmp_path, monkeypatch, size, ring, depth):
     """At 32x32 the frames travel in the messages; at 64x64 through the shared ring, here one of
-    three frames, so the recorder waits for the child again and again and the ring laps."""
+    three frames, so the recorder waits for the child again and again and the ring laps; with
+    depth (16 kB) beside each frame (12 kB) in a ring of 50 kB, two arrays a message; in one of
+    20 kB, where a step's two would not fit together, they go down the pipe (no wait for room that
+    could never come)."""
     if ring:
         monkeypatch.setattr(frame_ring, "CAPACITY", ring)
-    record_random(tmp_path / "process", "process", size=size)
-    record_random(tmp_path / "inline", "inline", size=size)
+    record_random(tmp_path / "process", "process", size=size, depth=depth)
+    record_random(tmp_path / "inline", "inline", size=size, depth=depth)
     # every decoded value but the wall-clock log times (tests/behaviour_digest.py)
     assert len(ids(tmp_path / "process")) == 6
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")

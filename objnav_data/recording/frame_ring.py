@@ -56,12 +56,10 @@ class RingWriter:
         self.head = 0  # ring positions (bytes, ever increasing): placed up to here
         self.released = 0  # ... and taken by the child up to here
 
-    def fits(self, array: np.ndarray) -> bool:
-        return _aligned(array.nbytes) <= self.capacity
-
     def place(self, array: np.ndarray) -> RingArray | None:
-        """`array` copied into the ring, or None while the child has not read far enough for it."""
-        size = _aligned(array.nbytes)
+        """`array` copied into the ring, or None while the child has not read far enough for it
+        (or ever, for an array larger than the ring)."""
+        size = ring_bytes(array)
         start = self.head
         if start % self.capacity + size > self.capacity:  # never across the end: on at the next lap
             start += self.capacity - start % self.capacity
@@ -101,5 +99,6 @@ class RingReader:
                      if type(part) is dict else part for part in message)
 
 
-def _aligned(n: int) -> int:
-    return (n + _ALIGN - 1) // _ALIGN * _ALIGN
+def ring_bytes(array: np.ndarray) -> int:
+    """The bytes `array` takes in the ring."""
+    return (array.nbytes + _ALIGN - 1) // _ALIGN * _ALIGN

@@ -23,7 +23,7 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.frame_ring import MIN_BYTES, RingWriter
+from objnav_data.recording.frame_ring import MIN_BYTES, RingWriter, ring_bytes
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 BATCH = 16  # messages held back at most before they go down the pipe together
@@ -90,20 +90,25 @@ class WriterProcess:
 
     def _own(self, message: tuple) -> tuple:
         """`message` with its dicts' large arrays copied into the ring (a `RingArray` in their
-        place) and their other writeable arrays copied: the caller may reuse its buffers."""
-        if not any(type(part) is dict for part in message):
+        place) and their other writeable arrays copied: the caller may reuse its buffers. A
+        message whose large arrays could not all be in the ring at once (with a lap's waste)
+        travels whole in the pipe: its first arrays, unsent, could never be read to make room."""
+        dicts = [part for part in message if type(part) is dict]
+        if not dicts:
             return message
-        return tuple({k: self._owned(v) if isinstance(v, np.ndarray) else v for k, v in part.items()}
+        sizes = [ring_bytes(v) for part in dicts for v in part.values() if _large(v)]
+        ring = self._ring if sizes and sum(sizes) + max(sizes) <= self._ring.capacity else None
+        return tuple({k: self._owned(v, ring) if isinstance(v, np.ndarray) else v for k, v in part.items()}
                      if type(part) is dict else part for part in message)
 
-    def _owned(self, array: np.ndarray):
-        if array.nbytes >= MIN_BYTES and not array.dtype.hasobject and self._ring.fits(array):
-            token = self._ring.place(array)
+    def _owned(self, array: np.ndarray, ring: RingWriter | None):
+        if ring is not None and _large(array):
+            token = ring.place(array)
             while token is None:  # the child has not read that far yet
                 self._send()
-                if (token := self._ring.place(array)) is None:
-                    self._replies(until_released=self._ring.released + 1)
-                    token = self._ring.place(array)
+                if (token := ring.place(array)) is None:
+                    self._replies(until_released=ring.released + 1)
+                    token = ring.place(array)
             return token
         return np.array(array) if array.flags.writeable else array
 
@@ -172,6 +177,11 @@ class WriterProcess:
         self._proc.wait()
         self._replies_in.close()
         self._ring.close()
+
+
+def _large(value) -> bool:
+    """An array for the ring rather than the pipe."""
+    return isinstance(value, np.ndarray) and value.nbytes >= MIN_BYTES and not value.dtype.hasobject
 
 
 def _widen(fd: int) -> None:
