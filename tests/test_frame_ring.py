@@ -3,7 +3,7 @@ they went in, in order, and nothing the reader has not taken is ever overwritten
 
 import numpy as np
 
-from objnav_data.recording.frame_ring import RingArray, RingReader, RingWriter, ring_bytes
+from objnav_data.recording.frame_ring import RingArray, RingReader, RingRows, RingWriter, pieces, ring_bytes
 
 
 def pair(capacity: int) -> tuple[RingWriter, RingReader]:
@@ -56,4 +56,16 @@ def test_a_message_gets_its_arrays_back():
     assert out[:3] == ("step", "id", 3) and out[3]["goal"] == 2 and np.array_equal(out[3]["rgb"], frame)
     assert out[6] == {"log_prob": -0.5}
     assert r.restore(("sync",)) == ("sync",)
+    w.close()
+
+
+def test_an_array_over_a_quarter_of_the_ring_goes_row_by_row():
+    w, r = pair(100_000)
+    batch = np.arange(4 * 64 * 64 * 3, dtype=np.uint8).reshape(4, 64, 64, 3)  # 49 kB: four rows of 12 kB
+    rows = pieces(batch, w.capacity)
+    first = batch[0]
+    assert len(rows) == 4 and pieces(first, w.capacity)[0] is first
+    token = RingRows(tuple(w.place(row) for row in rows))
+    out = r.restore(("step_all", ["a", "b", "c", "d"], None, {"rgb": token}))[3]["rgb"]
+    assert out.shape == batch.shape and np.array_equal(out, batch) and r.read_to == w.head
     w.close()

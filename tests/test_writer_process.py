@@ -90,10 +90,11 @@ def record_vector(out: Path, writer: str, steps: int = 20, size: int = SIZE) -> 
     envs.close()
 
 
-@pytest.mark.parametrize("size, ring", [(SIZE, None), (64, 120_000)])
+@pytest.mark.parametrize("size, ring", [(SIZE, None), (64, 250_000), (64, 120_000)])
 def test_a_vector_step_as_one_message_writes_what_each_episode_would(tmp_path, monkeypatch, size, ring):
-    """The env's (4, 64, 64, 3) frames of a step through a ring of two such steps: the env reuses
-    its buffer, so what the child writes must be what each step showed."""
+    """The env's (4, 64, 64, 3) frames of a step (49 kB) through a ring of 250 kB, and row by row
+    through one of 120 kB, where they are over a quarter of it: the env reuses its buffer, so what
+    the child writes must be what each step showed."""
     if ring:
         monkeypatch.setattr(frame_ring, "CAPACITY", ring)
     record_vector(tmp_path / "process", "process", size=size)

@@ -33,6 +33,18 @@ class RingArray(NamedTuple):
     end: int
 
 
+class RingRows(NamedTuple):
+    """An array placed row by row (a vector step's frames, N of them, say): a `RingArray` a row."""
+
+    rows: tuple
+
+
+def pieces(array: np.ndarray, capacity: int) -> list[np.ndarray]:
+    """What of `array` is placed as one: the array, or its rows when it is over a quarter of the ring
+    (so that a message's arrays fit beside what the child has yet to read)."""
+    return list(array) if array.ndim > 1 and ring_bytes(array) * 4 > capacity else [array]
+
+
 def shared_file(capacity: int) -> tuple[int, object]:
     """A file descriptor of `capacity` bytes of memory another process can map (memfd on Linux,
     an unlinked temporary file elsewhere), and the object that keeps it open."""
@@ -91,12 +103,23 @@ class RingReader:
         self.read_to = max(self.read_to, token.end)
         return array
 
+    def take_rows(self, token: RingRows) -> np.ndarray:
+        first = token.rows[0]
+        out = np.empty((len(token.rows),) + tuple(first.shape), np.dtype(first.dtype))
+        for i, row in enumerate(token.rows):
+            out[i] = np.frombuffer(self._map, out.dtype, out[i].size, row.offset).reshape(row.shape)
+        self.read_to = max(self.read_to, token.rows[-1].end)
+        return out
+
     def restore(self, message: tuple) -> tuple:
-        """`message` with every `RingArray` in its dicts replaced by the array it stands for."""
+        """`message` with every `RingArray` (`RingRows`) in its dicts replaced by the array it stands for."""
         if not any(type(part) is dict for part in message):
             return message
-        return tuple({k: self.take(v) if type(v) is RingArray else v for k, v in part.items()}
-                     if type(part) is dict else part for part in message)
+        return tuple({k: self._array(v) for k, v in part.items()} if type(part) is dict else part for part in message)
+
+    def _array(self, value):
+        kind = type(value)
+        return self.take(value) if kind is RingArray else self.take_rows(value) if kind is RingRows else value
 
 
 def ring_bytes(array: np.ndarray) -> int:

@@ -23,7 +23,7 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.frame_ring import MIN_BYTES, RingWriter, ring_bytes
+from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 BATCH = 16  # messages held back at most before they go down the pipe together
@@ -89,28 +89,36 @@ class WriterProcess:
             self._send()
 
     def _own(self, message: tuple) -> tuple:
-        """`message` with its dicts' large arrays copied into the ring (a `RingArray` in their
-        place) and their other writeable arrays copied: the caller may reuse its buffers. A
-        message whose large arrays could not all be in the ring at once (with a lap's waste)
-        travels whole in the pipe: its first arrays, unsent, could never be read to make room."""
+        """`message` with its dicts' large arrays copied into the ring (a `RingArray` or, for an
+        array over a quarter of the ring, `RingRows` in their place) and their other writeable
+        arrays copied: the caller may reuse its buffers. A message whose pieces could not all be in
+        the ring at once (with a lap's waste) travels whole in the pipe: its first pieces, unsent,
+        could never be read to make room."""
         dicts = [part for part in message if type(part) is dict]
         if not dicts:
             return message
-        sizes = [ring_bytes(v) for part in dicts for v in part.values() if _large(v)]
-        ring = self._ring if sizes and sum(sizes) + max(sizes) <= self._ring.capacity else None
+        cap = self._ring.capacity
+        sizes = [ring_bytes(p) for part in dicts for v in part.values() if _large(v) for p in pieces(v, cap)]
+        ring = self._ring if sizes and sum(sizes) + max(sizes) <= cap else None
         return tuple({k: self._owned(v, ring) if isinstance(v, np.ndarray) else v for k, v in part.items()}
                      if type(part) is dict else part for part in message)
 
     def _owned(self, array: np.ndarray, ring: RingWriter | None):
-        if ring is not None and _large(array):
-            token = ring.place(array)
-            while token is None:  # the child has not read that far yet
-                self._send()
-                if (token := ring.place(array)) is None:
-                    self._replies(until_released=ring.released + 1)
-                    token = ring.place(array)
-            return token
-        return np.array(array) if array.flags.writeable else array
+        if ring is None or not _large(array):
+            return np.array(array) if array.flags.writeable else array
+        parts = pieces(array, ring.capacity)
+        if len(parts) == 1:
+            return self._place(ring, array)
+        return RingRows(tuple(self._place(ring, row) for row in parts))
+
+    def _place(self, ring: RingWriter, array: np.ndarray) -> RingArray:
+        token = ring.place(array)
+        while token is None:  # the child has not read that far yet
+            self._send()
+            if (token := ring.place(array)) is None:
+                self._replies(until_released=ring.released + 1)
+                token = ring.place(array)
+        return token
 
     def _send(self) -> None:
         if not self._pending:
