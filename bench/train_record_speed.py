@@ -1,8 +1,9 @@
 """What `objnav-train --record` costs: the CPU default config (configs/cnn-cpu.yaml) trained for
 a few updates without recording and with each writer (`record_writer`: process, the default for
 training; thread; inline), sides alternated over rounds, each with its collection and learner time.
-Then `objnav-record`'s own loop (one env, a message an episode step) with the writer thread (its
-default) and the writer process, on a long recording of short 64x64 episodes.
+Then `objnav-record`'s own loop (one env, a message an episode step) with the writer thread and
+the writer process (what its `--writer auto` takes from 1,000 such episodes), on a long recording
+of short 64x64 episodes.
 
 Run: .venv/bin/python bench/train_record_speed.py [--steps 40960] [--rounds 2] [--writers process thread]
     [--record-episodes 2000]

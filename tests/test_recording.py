@@ -394,3 +394,22 @@ def test_one_serialized_stamp_fits_every_stamped_message():
         direct.timestamp.FromNanoseconds(t_ns)
         merged = cls.FromString(cls(frame_id="world").SerializeToString() + stamp(t_ns))
         assert merged == direct and merged.timestamp.ToNanoseconds() == t_ns
+
+
+def test_the_auto_writer_is_the_process_only_for_long_recordings_of_small_frames():
+    from objnav_data.env import EnvConfig
+    from objnav_data.recording.rollouts import RecordConfig
+
+    def chosen(**kw) -> str:
+        size = kw.pop("size", 64)
+        return RecordConfig(out="x", env=EnvConfig(split="val", width=size, height=size), **kw).recorder_options().writer
+
+    assert RecordConfig().writer == "auto"
+    assert chosen(episodes=1000) == "process" and chosen(episodes=5000, size=128) == "process"
+    assert chosen(episodes=999) == "thread"  # the child's start-up is more than a short recording saves
+    assert chosen(episodes=1000, size=224) == "thread"  # level there: no second interpreter for nothing
+    assert chosen(episodes=1000, workers=2) == "thread"  # the cores are the workers'
+    assert chosen(episodes=1000, backend="ray") == "thread"
+    assert chosen(episodes=10, writer="process") == "process" and chosen(episodes=2000, writer="inline") == "inline"
+    with pytest.raises(Exception, match="writer"):
+        RecordConfig(writer="fast")

@@ -28,8 +28,10 @@ FLAGS = [
     Flag("--image-codec", ("image_codec",), "raw, png or jpeg"),
     Flag("--compression", ("compression",), "MCAP chunk compression: none, zstd or lz4"),
     Flag("--flush-every", ("flush_every",), "steps per chunk: the most a kill can lose"),
-    Flag("--writer", ("writer",), "thread, process or inline: where the files are written (thread: on the "
-         "recording's writer thread, off the stepping one; process: in a child process, cheaper for small frames)"),
+    Flag("--writer", ("writer",), "auto, thread, process or inline: where the files are written (thread: on "
+         "the recording's writer thread, off the stepping one; process: in a child process, cheaper for long "
+         "recordings of small frames; auto, the default: process from 1,000 episodes of frames up to 128x128 "
+         "with one worker, else thread)"),
     Flag("--num-scenes", ("env.procedural_scenes",), "procedural scenes when no --dataset is given"),
     Flag("--depth", ("env.depth",), "record depth frames too"),
     Flag("--max-steps", ("env.max_steps",)),

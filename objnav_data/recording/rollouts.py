@@ -32,6 +32,11 @@ from objnav_data.typed_config import check, to_dict
 SCENE_SOURCES = ("procedural", "robothor-2021")
 
 
+RECORD_WRITERS = ("auto", *WRITERS)
+AUTO_PROCESS_EPISODES = 1000  # `writer: auto` takes the writer process from this many episodes ...
+AUTO_PROCESS_PIXELS = 128 * 128  # ... of frames of at most this many pixels
+
+
 @dataclass(frozen=True)
 class RecordConfig:
     """One recording: which episodes, which policy, how files are written, and the env (its own
@@ -49,7 +54,7 @@ class RecordConfig:
     image_codec: str = "raw"  # raw | png | jpeg
     compression: str = "zstd"  # MCAP chunk compression: zstd (the default, by measurement: data/README.md) | lz4 | none
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
-    writer: str = "thread"  # thread | process | inline: where the files are written (data/README.md)
+    writer: str = "auto"  # auto | thread | process | inline: where the files are written (`writer_choice`)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(split="val", order="sequential"))
 
     ALIASES: ClassVar[dict[str, str]] = {"reward": "env.reward"}
@@ -65,7 +70,8 @@ class RecordConfig:
         check(self.compression in COMPRESSIONS, "compression",
               f"must be one of {', '.join(COMPRESSIONS)}, got {self.compression!r}")
         check(self.flush_every >= 1, "flush_every", f"must be at least 1, got {self.flush_every!r}")
-        check(self.writer in WRITERS, "writer", f"must be one of {', '.join(WRITERS)}, got {self.writer!r}")
+        check(self.writer in RECORD_WRITERS, "writer",
+              f"must be one of {', '.join(RECORD_WRITERS)}, got {self.writer!r}")
         check(self.backend in BACKENDS, "backend", f"must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         check(self.env.seed in (0, self.seed), "env.seed", f"is the recording's seed ({self.seed}); set seed instead")
         object.__setattr__(self, "env", replace(self.env, seed=self.seed, order="sequential"))
@@ -80,9 +86,21 @@ class RecordConfig:
             return replace(self.env, dataset_dir=str(found))
         return self.env
 
+    def writer_choice(self) -> str:
+        """`writer`, with `auto` the writer process for a long recording of small frames in one local
+        process, else the writer thread. Measured (data/README.md, 2026-12-19): 2,000 random-policy
+        episodes at 64x64 took 4.7-4.9 s with the process against 6.1-7.2 s with the thread (4
+        rounds), level at 600 episodes, the thread ahead below (the child's interpreter takes ~1.5 s
+        to start); at 224x224 the two are level within this VM's noise."""
+        if self.writer != "auto":
+            return self.writer
+        small = self.env.width * self.env.height <= AUTO_PROCESS_PIXELS
+        one = self.workers == 1 and self.backend == "local"
+        return "process" if small and one and self.episodes >= AUTO_PROCESS_EPISODES else "thread"
+
     def recorder_options(self) -> RecorderOptions:
         return RecorderOptions(self.image_codec, compression=self.compression, flush_every=self.flush_every,
-                               writer=self.writer)
+                               writer=self.writer_choice())
 
 
 def _plan(n_available: int, n: int, seed: int) -> list[int]:
