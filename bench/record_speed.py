@@ -5,7 +5,8 @@ Run: .venv/bin/python bench/record_speed.py [--rounds 3] [--long 12] [--short 20
 For 224x224 and 64x64 frames, long episodes (the expert, ~30-250 steps) and short ones (a
 random policy, ~5 steps: most episodes early in training), the same env, actions and reset seeds:
 - overhead of `RecordingWriter` (raw frames, CRCs on; inline: chunks uncompressed and zstd; on the
-  writer thread: zstd, lz4 and uncompressed) and of Minari's `DataCollector` (Arrow storage; its dataset written at the end
+  writer thread: zstd, lz4 and uncompressed; in the writer process, started before its timing:
+  zstd) and of Minari's `DataCollector` (Arrow storage; its dataset written at the end
   included; `minari[create]` is installed on demand) over the bare env loop, in %: each timed
   right after a bare run, the median of `--rounds` such pairs (this VM's speed moves by a third
   within minutes, so a bare time taken once per round can be far from its neighbours');
@@ -52,12 +53,12 @@ from on_demand import have  # bench/, the script's directory
 from machine import describe  # bench/, as on_demand
 
 
-def loop(env, n: int, policy: str, writer: RecordingWriter | None = None) -> int:
+def loop(env, n: int, policy: str, writer: RecordingWriter | None = None, seq0: int = 0) -> int:
     steps = 0
     for k in range(n):
         pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
         obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
-        ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k) if writer else None
+        ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=seq0 + k) if writer else None
         done = False
         while not done:
             a = pi(env)
@@ -105,13 +106,17 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
              "zstd": RecorderOptions("raw", compression="zstd", writer="inline"),
              "zstd+thread": RecorderOptions("raw", compression="zstd", writer="thread"),
              "lz4+thread": RecorderOptions("raw", compression="lz4", writer="thread"),
-             "none+thread": RecorderOptions("raw", compression="none", writer="thread")}
+             "none+thread": RecorderOptions("raw", compression="none", writer="thread"),
+             "zstd+process": RecorderOptions("raw", compression="zstd", writer="process")}
     ratios: dict[str, list[float]] = {**{m: [] for m in modes}, "minari": []}
     bares = []
     for r in range(rounds):  # each side right after a bare run of its own: the pair sees the same machine weather
         for mode, options in modes.items():
             bares.append(timed(lambda: loop(env, n, policy)))
             w = RecordingWriter(tmp / f"{size}{policy}{mode}{r}", options)
+            if options.writer == "process":  # its child started first: a recording pays that ~1.5 s once
+                loop(env, 3, policy, w, seq0=n)
+                w.drain()
             ratios[mode].append(timed(lambda: (loop(env, n, policy, w), w.close())) / bares[-1])
         bares.append(timed(lambda: loop(env, n, policy)))
         ratios["minari"].append(timed(lambda: minari_loop(env, n, policy, tmp / "minari", f"{size}{policy}{r}"))
@@ -121,7 +126,7 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     print(f"{size}x{size} {policy:<6} ({n} episodes, {steps} steps, {steps / n:.0f} per episode): bare "
           f"{bare / steps * 1e6:.0f} us/step; recorded raw frames, inline: chunks uncompressed {over['none']:+.0f}%, "
           f"zstd {over['zstd']:+.0f}%; writer thread: zstd {over['zstd+thread']:+.0f}%, lz4 {over['lz4+thread']:+.0f}%, "
-          f"uncompressed {over['none+thread']:+.0f}%; Minari DataCollector (arrow) {over['minari']:+.0f}%  "
+          f"uncompressed {over['none+thread']:+.0f}%; writer process: zstd {over['zstd+process']:+.0f}%; Minari DataCollector (arrow) {over['minari']:+.0f}%  "
           f"(median of {rounds} pairs)")
     # reading back, both
     import minari

@@ -5,6 +5,7 @@ by `EpisodeWriter`s, in order, until told to stop or the parent is gone."""
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from dataclasses import replace
@@ -103,3 +104,8 @@ def _picklable(exc: BaseException) -> BaseException:
 if __name__ == "__main__":
     _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False),
            RingReader(int(sys.argv[3]), int(sys.argv[4])))
+    # every file is closed and the replies are sent: skip the interpreter's teardown (~150 ms with
+    # numba loaded), which the recorder's close would wait for
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
