@@ -413,3 +413,11 @@ def test_the_auto_writer_is_the_process_only_for_long_recordings_of_small_frames
     assert chosen(episodes=10, writer="process") == "process" and chosen(episodes=2000, writer="inline") == "inline"
     with pytest.raises(Exception, match="writer"):
         RecordConfig(writer="fast")
+
+
+def test_recording_json_says_which_writer_auto_took(tmp_path):
+    import json
+
+    assert record_main(["--out", str(tmp_path / "r"), "--episodes", "2", "--size", "16", "--num-scenes", "1"]) == 0
+    meta = json.loads((tmp_path / "r" / "recording.json").read_text())
+    assert meta["config"]["writer"] == "auto" and meta["writer"] == "thread"

@@ -161,7 +161,8 @@ def _meta(config: RecordConfig, env_cfg: EnvConfig) -> dict:
     except (OSError, subprocess.SubprocessError):
         commit = None
     return {"command": sys.argv, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "seed": config.seed,
-            "config": to_dict(config), "env_config": config_dict(env_cfg), "git_commit": commit,
+            "config": to_dict(config), "writer": config.writer_choice(),  # what `auto` took
+            "env_config": config_dict(env_cfg), "git_commit": commit,
             "versions": {"objnav": __version__, "python": platform.python_version(), "numpy": np.__version__,
                          "gymnasium": gymnasium.__version__, "mcap": getattr(mcap, "__version__", "?")}}
 
