@@ -3,7 +3,7 @@
 Pickled into the pipe, a 224x224 frame cost the stepping process ~220 us (a fresh 150 kB buffer
 each time) and the pipe, a few frames deep, kept both processes waiting on each other. Here the
 stepping side copies each large array into a ring of shared memory that the child maps as well
-(~15 us a frame) and the message carries a `RingArray` in its place. The child copies the array
+(6-7 us a 224x224 frame) and the message carries a `RingArray` in its place. The child copies the array
 out as it takes the message and reports how far it has read, so the stepping side never
 overwrites what the child has not taken yet; when the ring is full it waits for the child.
 """
