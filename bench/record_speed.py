@@ -126,7 +126,8 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     print(f"{size}x{size} {policy:<6} ({n} episodes, {steps} steps, {steps / n:.0f} per episode): bare "
           f"{bare / steps * 1e6:.0f} us/step; recorded raw frames, inline: chunks uncompressed {over['none']:+.0f}%, "
           f"zstd {over['zstd']:+.0f}%; writer thread: zstd {over['zstd+thread']:+.0f}%, lz4 {over['lz4+thread']:+.0f}%, "
-          f"uncompressed {over['none+thread']:+.0f}%; writer process: zstd {over['zstd+process']:+.0f}%; Minari DataCollector (arrow) {over['minari']:+.0f}%  "
+          f"uncompressed {over['none+thread']:+.0f}%; writer process: zstd {over['zstd+process']:+.0f}%; "
+          f"Minari DataCollector (arrow) {over['minari']:+.0f}%  "
           f"(median of {rounds} pairs)")
     # reading back, both
     import minari

@@ -402,7 +402,8 @@ def test_the_auto_writer_is_the_process_only_for_long_recordings_of_small_frames
 
     def chosen(**kw) -> str:
         size = kw.pop("size", 64)
-        return RecordConfig(out="x", env=EnvConfig(split="val", width=size, height=size), **kw).recorder_options().writer
+        env = EnvConfig(split="val", width=size, height=size)
+        return RecordConfig(out="x", env=env, **kw).recorder_options().writer
 
     assert RecordConfig().writer == "auto"
     assert chosen(episodes=1000) == "process" and chosen(episodes=5000, size=128) == "process"
