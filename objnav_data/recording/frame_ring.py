@@ -98,18 +98,18 @@ class RingReader:
         self.read_to = 0
 
     def take(self, token: RingArray) -> np.ndarray:
-        count = int(np.prod(token.shape, dtype=np.int64))
-        array = np.frombuffer(self._map, np.dtype(token.dtype), count, token.offset).reshape(token.shape).copy()
+        """The array `token` stands for, copied out of the ring."""
         self.read_to = max(self.read_to, token.end)
-        return array
+        return self._view(token).copy()
 
     def take_rows(self, token: RingRows) -> np.ndarray:
-        first = token.rows[0]
-        out = np.empty((len(token.rows),) + tuple(first.shape), np.dtype(first.dtype))
-        for i, row in enumerate(token.rows):
-            out[i] = np.frombuffer(self._map, out.dtype, out[i].size, row.offset).reshape(row.shape)
+        """The array placed row by row, its rows stacked (one copy)."""
         self.read_to = max(self.read_to, token.rows[-1].end)
-        return out
+        return np.stack([self._view(row) for row in token.rows])
+
+    def _view(self, token: RingArray) -> np.ndarray:
+        count = int(np.prod(token.shape, dtype=np.int64))
+        return np.frombuffer(self._map, np.dtype(token.dtype), count, token.offset).reshape(token.shape)
 
     def restore(self, message: tuple) -> tuple:
         """`message` with every `RingArray` (`RingRows`) in its dicts replaced by the array it stands for."""

@@ -24,6 +24,7 @@ import numpy as np
 
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
+from objnav_data.recording.writer_thread import owned_array
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 BATCH = 16  # messages held back at most before they go down the pipe together
@@ -105,19 +106,18 @@ class WriterProcess:
 
     def _owned(self, array: np.ndarray, ring: RingWriter | None):
         if ring is None or not _large(array):
-            return np.array(array) if array.flags.writeable else array
+            return owned_array(array)
         parts = pieces(array, ring.capacity)
         if len(parts) == 1:
             return self._place(ring, array)
         return RingRows(tuple(self._place(ring, row) for row in parts))
 
     def _place(self, ring: RingWriter, array: np.ndarray) -> RingArray:
-        token = ring.place(array)
-        while token is None:  # the child has not read that far yet
-            self._send()
-            if (token := ring.place(array)) is None:
+        while (token := ring.place(array)) is None:  # the child has not read that far yet
+            if self._pending:
+                self._send()  # what it has yet to read may be waiting here (this takes in its replies)
+            else:
                 self._replies(until_released=ring.released + 1)
-                token = ring.place(array)
         return token
 
     def _send(self) -> None:

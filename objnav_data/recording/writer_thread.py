@@ -97,7 +97,12 @@ def owned(values: dict | None) -> dict | None:
     """`values` with every writeable array copied (the caller may reuse its buffers)."""
     if values is None:
         return None
-    return {k: np.array(v) if isinstance(v, np.ndarray) and v.flags.writeable else v for k, v in values.items()}
+    return {k: owned_array(v) if isinstance(v, np.ndarray) else v for k, v in values.items()}
+
+
+def owned_array(array: np.ndarray) -> np.ndarray:
+    """`array` copied if the caller could change it, else itself (a read-only frame stays as it is)."""
+    return np.array(array) if array.flags.writeable else array
 
 
 class BackgroundEpisode:
