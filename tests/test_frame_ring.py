@@ -33,17 +33,16 @@ def test_a_full_ring_refuses_until_read_and_never_overwrites_what_is_unread():
     tokens = [w.place(f) for f in frames[:3]]
     assert w.place(frames[3]) is None  # 9,024 bytes in use of 10,000
     assert np.array_equal(r.take(tokens[0]), frames[0])
-    w.released = r.read_to
+    assert w.released == r.read_to == tokens[0].end  # told through the shared control word
     t3 = w.place(frames[3])  # the tail of the ring is too short: on at the start of the next lap
     assert t3 is not None and t3.offset == 0
     assert w.place(frames[4]) is None  # frames 1 and 2 are still unread
     assert np.array_equal(r.take(tokens[1]), frames[1]) and np.array_equal(r.take(tokens[2]), frames[2])
-    w.released = r.read_to
     t4 = w.place(frames[4])
     assert t4 is not None
     assert np.array_equal(r.take(t3), frames[3]) and np.array_equal(r.take(t4), frames[4])
     assert ring_bytes(frames[0]) == 3_008  # aligned to 64 bytes
-    w.released = w.head
+    assert w.released == w.head
     assert w.place(np.zeros(10_001, np.uint8)) is None  # larger than the ring: never
     w.close()
 
@@ -68,4 +67,33 @@ def test_an_array_over_a_quarter_of_the_ring_goes_row_by_row():
     token = RingRows(tuple(w.place(row) for row in rows))
     out = r.restore(("step_all", ["a", "b", "c", "d"], None, {"rgb": token}))[3]["rgb"]
     assert out.shape == batch.shape and np.array_equal(out, batch) and r.read_to == w.head
+    w.close()
+
+
+def test_the_readers_replies_are_counted_where_the_writer_sees_them():
+    w, r = pair(4096)
+    assert w.replies == 0
+    r.replied()
+    r.replied()
+    assert w.replies == 2
+    other = RingReader(w.fd, 4096)  # another mapping of the same memory: what the child has
+    other.replied()
+    assert w.replies == 3
+    other.close()
+    r.close()
+    w.close()
+
+
+def test_an_empty_ring_starts_again_at_its_start():
+    w, r = pair(10_000)
+    frames = [np.full(3_000, k, np.uint8) for k in range(4)]
+    t0 = w.place(frames[0])
+    assert np.array_equal(r.take(t0), frames[0])
+    t1 = w.place(frames[1])  # everything was read: back at the start, where the cache still has the ring
+    assert t1.offset == 0 and t1.end > t0.end
+    t2 = w.place(frames[2])
+    assert t2.offset == 3_008  # something unread: on behind it
+    assert np.array_equal(r.take(t1), frames[1]) and np.array_equal(r.take(t2), frames[2])
+    t3 = w.place(frames[3])
+    assert t3.offset == 0 and np.array_equal(r.take(t3), frames[3])
     w.close()

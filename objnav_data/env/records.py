@@ -9,6 +9,7 @@ the records cannot drift apart.
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 
 from objnav_data.dataset.episodes import Episode
@@ -16,6 +17,16 @@ from objnav_data.env.config import EnvConfig
 from objnav_data.env.visit_grid import VisitGrid
 
 
+def _pickled_as_fields(cls):
+    """`cls` (a dataclass with slots) pickled as its constructor's arguments: a StepRecord takes
+    1.5 us so against 6 with the Python `__getstate__` dataclasses give a class with slots, and the
+    recorder's writer process and the env workers pickle one a step."""
+    fields = operator.attrgetter(*cls.__slots__)
+    cls.__reduce__ = lambda self: (cls, fields(self))
+    return cls
+
+
+@_pickled_as_fields
 @dataclass(frozen=True, slots=True)
 class TargetObject:
     object_id: str
@@ -36,6 +47,7 @@ class EpisodeStart:
     config: EnvConfig
 
 
+@_pickled_as_fields
 @dataclass(slots=True)
 class StepRecord:
     """The state an observation was taken in: after reset (step 0) or after the step-th action.
@@ -60,6 +72,7 @@ class StepRecord:
     intrinsic_inputs: dict[str, float] | None  # the RND schemes' gate, d**t and count bonus
 
 
+@_pickled_as_fields
 @dataclass(frozen=True, slots=True)
 class EpisodeEnd:
     """How an episode ended: the metrics of the task (spec section 6)."""

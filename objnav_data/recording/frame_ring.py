@@ -3,9 +3,12 @@
 Pickled into the pipe, a 224x224 frame cost the stepping process ~220 us (a fresh 150 kB buffer
 each time) and the pipe, a few frames deep, kept both processes waiting on each other. Here the
 stepping side copies each large array into a ring of shared memory that the child maps as well
-(6-7 us a 224x224 frame) and the message carries a `RingArray` in its place. The child copies the array
-out as it takes the message and reports how far it has read, so the stepping side never
-overwrites what the child has not taken yet; when the ring is full it waits for the child.
+(a 224x224 frame: 6-7 us in a loop of placements alone, 25-45 between env steps, where the ring's
+room is cold in this core's cache) and the message carries a `RingArray` in its place. The child copies the array
+out as it takes the message and says how far it has read in a control word after the ring (no
+syscall on either side), so the stepping side never overwrites what the child has not taken yet;
+when the ring is full it waits for the child. A second control word counts the child's replies in
+its pipe, so the stepping side looks into that pipe only when there is something to read.
 """
 
 from __future__ import annotations
@@ -17,10 +20,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-CAPACITY = 8 << 20  # bytes: ~55 224x224 frames, ~20 vector steps of 32 64x64 frames; small enough to
-# stay in cache: a 224x224 frame is placed in 6-7 us in a ring of 2-8 MB, 11-14 in one of 16-32
+CAPACITY = 8 << 20  # bytes: ~55 224x224 frames, ~20 vector steps of 32 64x64 frames. Alone, a 224x224
+# frame was placed in 6-7 us in a ring of 2-8 MB, 11-14 in one of 16-32; between env steps, 25-45 us in
+# rings of 1, 2 and 8 MB alike, and rings of 1-2 MB made the stepping side wait for the child
 MIN_BYTES = 4096  # smaller arrays travel in the message itself
 _ALIGN = 64
+_CONTROL = 64  # bytes after the ring: two uint64 words, the child's read position and its replies
 
 
 class RingArray(NamedTuple):
@@ -31,6 +36,9 @@ class RingArray(NamedTuple):
     shape: tuple
     dtype: str
     end: int
+
+    def __reduce__(self):  # a plain tuple's pickling: 4x faster than a NamedTuple's __getnewargs__
+        return RingArray, tuple(self)
 
 
 class RingRows(NamedTuple):
@@ -46,16 +54,23 @@ def pieces(array: np.ndarray, capacity: int) -> list[np.ndarray]:
 
 
 def shared_file(capacity: int) -> tuple[int, object]:
-    """A file descriptor of `capacity` bytes of memory another process can map (memfd on Linux,
-    an unlinked temporary file elsewhere), and the object that keeps it open."""
+    """A file descriptor of the ring's memory, `capacity` bytes and its control words, that another
+    process can map (memfd on Linux, an unlinked temporary file elsewhere), and the object that
+    keeps it open."""
     if hasattr(os, "memfd_create"):
         fd = os.memfd_create("objnav-frames")
         keep = None
     else:
         keep = tempfile.TemporaryFile()
         fd = keep.fileno()
-    os.ftruncate(fd, capacity)
+    os.ftruncate(fd, capacity + _CONTROL)
     return fd, keep
+
+
+def _control(buffer, capacity: int) -> np.ndarray:
+    """The ring's control words: [0] how far the child has read, [1] how many replies it has sent.
+    Aligned 8-byte words, each written by one process only: loads and stores of them are whole."""
+    return np.ndarray(2, np.uint64, buffer=buffer, offset=capacity)
 
 
 class RingWriter:
@@ -64,18 +79,35 @@ class RingWriter:
     def __init__(self, capacity: int | None = None) -> None:
         self.capacity = capacity = capacity or CAPACITY
         self.fd, self._keep = shared_file(capacity)
-        self._map = mmap.mmap(self.fd, capacity)
+        self._map = mmap.mmap(self.fd, capacity + _CONTROL)
+        self._control = _control(self._map, capacity)
         self.head = 0  # ring positions (bytes, ever increasing): placed up to here
-        self.released = 0  # ... and taken by the child up to here
+        self._floor = 0  # ... and nothing unread before here (where a jump to a lap's start began)
+
+    @property
+    def released(self) -> int:
+        """Ring position up to which the child has taken the arrays out (or nothing was placed)."""
+        return max(int(self._control[0]), self._floor)
+
+    @property
+    def replies(self) -> int:
+        """Replies the child has sent so far."""
+        return int(self._control[1])
 
     def place(self, array: np.ndarray) -> RingArray | None:
         """`array` copied into the ring, or None while the child has not read far enough for it
         (or ever, for an array larger than the ring)."""
         size = ring_bytes(array)
         start = self.head
-        if start % self.capacity + size > self.capacity:  # never across the end: on at the next lap
+        released = max(int(self._control[0]), self._floor)
+        empty = start == released  # the child has taken everything out
+        if start % self.capacity and (empty or start % self.capacity + size > self.capacity):
+            # on at the next lap: never across the end, and from the start whenever the ring is
+            # empty, so that the same few slots, still in cache, serve a child that keeps up
             start += self.capacity - start % self.capacity
-        if start + size - self.released > self.capacity:
+            if empty:  # the lap's rest was skipped, not placed: nothing before `start` waits to be read
+                self._floor = released = start
+        if start + size - released > self.capacity:
             return None
         offset = start % self.capacity
         np.copyto(np.ndarray(array.shape, array.dtype, buffer=self._map, offset=offset), array)
@@ -83,6 +115,7 @@ class RingWriter:
         return RingArray(offset, array.shape, array.dtype.str, self.head)
 
     def close(self) -> None:
+        del self._control
         self._map.close()
         if self._keep is None:
             os.close(self.fd)
@@ -94,22 +127,41 @@ class RingReader:
     """The child's side: arrays copied out of the ring, and how far it has read."""
 
     def __init__(self, fd: int, capacity: int) -> None:
-        self._map = mmap.mmap(fd, capacity, prot=mmap.PROT_READ)
-        self.read_to = 0
+        self._map = mmap.mmap(fd, capacity + _CONTROL)
+        self._control = _control(self._map, capacity)
+
+    @property
+    def read_to(self) -> int:
+        """Ring position up to which arrays have been taken out (the writer may reuse their room)."""
+        return int(self._control[0])
+
+    def replied(self) -> None:
+        """Count a reply sent in the pipe (after it is written there)."""
+        self._control[1] += 1
 
     def take(self, token: RingArray) -> np.ndarray:
-        """The array `token` stands for, copied out of the ring."""
-        self.read_to = max(self.read_to, token.end)
-        return self._view(token).copy()
+        """The array `token` stands for, copied out of the ring (and its room given back)."""
+        out = self._view(token).copy()
+        self._read(token.end)
+        return out
 
     def take_rows(self, token: RingRows) -> np.ndarray:
         """The array placed row by row, its rows stacked (one copy)."""
-        self.read_to = max(self.read_to, token.rows[-1].end)
-        return np.stack([self._view(row) for row in token.rows])
+        out = np.stack([self._view(row) for row in token.rows])
+        self._read(token.rows[-1].end)
+        return out
+
+    def _read(self, end: int) -> None:
+        if end > self._control[0]:  # the copy is made before its room is given back
+            self._control[0] = end
 
     def _view(self, token: RingArray) -> np.ndarray:
         count = int(np.prod(token.shape, dtype=np.int64))
         return np.frombuffer(self._map, np.dtype(token.dtype), count, token.offset).reshape(token.shape)
+
+    def close(self) -> None:
+        del self._control
+        self._map.close()
 
     def restore(self, message: tuple) -> tuple:
         """`message` with every `RingArray` (`RingRows`) in its dicts replaced by the array it stands for."""

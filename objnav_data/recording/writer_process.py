@@ -3,7 +3,10 @@ recording made in a child process (`writer_child.py`), so its Python (protobuf m
 records, CRCs, compression) runs on the other core under its own GIL instead of contending with
 the stepping thread for this one. The stepping side copies each step's frames into shared
 memory the child maps (`frame_ring`) and pickles the rest (its records) into a pipe, or a vector
-env's step as one message (`step_all`). A fresh interpreter takes ~1.5 s to start.
+env's step as one message (`step_all`). Neither side waits in a syscall for the other in the
+steady state: the child naps on a timer when it finds the pipe empty (`writer_child`), and tells
+how far it has read the ring, and how many replies it has sent, in the ring's control words. A
+fresh interpreter takes ~1.5 s to start.
 
 Crash safety as the thread's: a step reaches the pipe at the latest with the next `BATCH`
 messages, and an episode's last step at once, so a kill of this process loses at most the steps
@@ -17,7 +20,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from dataclasses import replace
+import time
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -53,22 +56,27 @@ class WriterProcess:
         os.close(replies_out)
         self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
         self._pending: list[tuple] = [("open", os.fspath(episodes_dir), options)]
-        self._grids: dict[int, object] = {}  # id -> grid, for grids sent once (held: their ids stay theirs)
+        self._sent: dict[int, object] = {}  # id -> what `_once` has sent
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self._error: BaseException | None = None
         self._syncs = self._synced = 0  # syncs asked for, and answered
+        self._heard = 0  # the child's replies read
 
-    def _grid_token(self, start) -> tuple:
-        """`start` without its grid, and the grid's token (the grid itself the first time)."""
-        key = id(start.grid)
-        first = self._grids.get(key) is not start.grid
+    def _once(self, value) -> tuple:
+        """`value`'s token and, the first time, `value` itself: a scene's grid, the env's config
+        (held, so that their ids stay theirs)."""
+        key = id(value)
+        first = self._sent.get(key) is not value
         if first:
-            self._grids[key] = start.grid
-        return replace(start, grid=None), key, start.grid if first else None
+            self._sent[key] = value
+        return key, value if first else None
 
     def begin(self, record_id: str, start, obs: dict, first, policy: str, seed: int) -> None:
-        bare, key, grid = self._grid_token(start)
-        self._put(("begin", record_id, bare, key, grid, obs, first, policy, seed), False)
+        """The episode's start goes as its fields, its grid and config as tokens (each sent once):
+        pickled whole, an EpisodeStart cost ~40 us, most of it the config."""
+        fields = (start.episode, start.difficulty, start.start_horizon, start.noise_seed, start.targets)
+        self._put(("begin", record_id, fields, self._once(start.grid), self._once(start.config), obs, first,
+                   policy, seed), False)
 
     def step(self, record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
         self._put(("step", record_id, action, obs, record, end, policy_out), end is not None)
@@ -95,18 +103,20 @@ class WriterProcess:
         arrays copied: the caller may reuse its buffers. A message whose pieces could not all be in
         the ring at once (with a lap's waste) travels whole in the pipe: its first pieces, unsent,
         could never be read to make room."""
-        dicts = [part for part in message if type(part) is dict]
+        dicts = [i for i, part in enumerate(message) if type(part) is dict]
         if not dicts:
             return message
         cap = self._ring.capacity
-        sizes = [ring_bytes(p) for part in dicts for v in part.values() if _large(v) for p in pieces(v, cap)]
+        large = [v for i in dicts for v in message[i].values() if _large(v)]
+        sizes = [ring_bytes(p) for v in large for p in pieces(v, cap)] if large else None
         ring = self._ring if sizes and sum(sizes) + max(sizes) <= cap else None
-        return tuple({k: self._owned(v, ring) if isinstance(v, np.ndarray) else v for k, v in part.items()}
-                     if type(part) is dict else part for part in message)
+        out = list(message)
+        for i in dicts:
+            out[i] = {k: (self._owned(v, ring) if ring is not None and _large(v) else owned_array(v))
+                      if isinstance(v, np.ndarray) else v for k, v in message[i].items()}
+        return tuple(out)
 
-    def _owned(self, array: np.ndarray, ring: RingWriter | None):
-        if ring is None or not _large(array):
-            return owned_array(array)
+    def _owned(self, array: np.ndarray, ring: RingWriter):
         parts = pieces(array, ring.capacity)
         if len(parts) == 1:
             return self._place(ring, array)
@@ -117,8 +127,18 @@ class WriterProcess:
             if self._pending:
                 self._send()  # what it has yet to read may be waiting here (this takes in its replies)
             else:
-                self._replies(until_released=ring.released + 1)
+                self._wait_for_room(ring.released + 1)
         return token
+
+    def _wait_for_room(self, position: int) -> None:
+        """Until the child has read the ring up to `position`. It is at work on what it has: a short
+        nap between looks at its control word."""
+        while self._ring.released < position:
+            self._replies()
+            self.check()  # a child that failed may never read on
+            if self._proc.poll() is not None:
+                self._died()
+            time.sleep(0.0002)
 
     def _send(self) -> None:
         if not self._pending:
@@ -130,17 +150,16 @@ class WriterProcess:
             self._died()
         self._replies()
 
-    def _replies(self, until_synced: int = 0, until_released: int = 0) -> None:
-        """Take in what the child reported (files written, how far it has read the ring, an error,
-        syncs answered), waiting until it has answered `until_synced` syncs in all and read the
-        ring up to `until_released`."""
+    def _replies(self, until_synced: int = 0) -> None:
+        """Take in what the child reported (files written, an error, syncs answered), waiting until
+        it has answered `until_synced` syncs in all. Its pipe is read only when the ring's count of
+        replies says something is there."""
         ring = self._ring
         try:
-            while self._synced < until_synced or ring.released < until_released or self._replies_in.poll():
+            while self._synced < until_synced or ring.replies > self._heard:
                 kind, value = self._replies_in.recv()
-                if kind == "released":
-                    ring.released = max(ring.released, value)
-                elif kind == "written":
+                self._heard += 1
+                if kind == "written":
                     self.written.update(value)
                 elif kind == "error":
                     self._error = value
