@@ -225,3 +225,35 @@ def test_a_sync_answered_while_sending_still_counts(tmp_path):
     done = [r for r in rows if r["status"] == "complete"]
     assert len(done) == 5 and all(r["bytes"] > 0 for r in done)
     env.close()
+
+
+def test_the_periodic_index_lists_only_files_the_child_has_written(tmp_path):
+    """With a writer process the periodic index does not wait for the child: it lists the
+    finished episodes whose files the child has reported written, each with its size, and the
+    next index or the close takes the rest."""
+    import pyarrow.parquet as pq
+
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=8, width=64, height=64, max_steps=6,
+                   order="sequential")
+    out = tmp_path / "rec"
+    w = RecordingWriter(out, RecorderOptions(writer="process"), meta={"test": True}, index_every=2)
+    seen = []
+    for k in range(10):
+        obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+        ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=k)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(k % 3)
+            done = ep.step(k % 3, obs, info["record"], info.get("episode_end"))
+        w.finished(ep)
+        if k == 5:
+            w.drain()  # the first six are written by now: the index after the next episode has them
+        if k % 2 == 1:
+            rows = pq.read_table(out / "index.parquet").to_pylist()
+            assert all((out / r["file"]).stat().st_size == r["bytes"] for r in rows)
+            seen.append(len(rows))
+    assert seen[3] >= 6 and seen == sorted(seen)
+    w.close()
+    rows = Recording(out).index.to_pylist()
+    assert len(rows) == 10 and all((out / r["file"]).stat().st_size == r["bytes"] for r in rows)
+    env.close()

@@ -561,13 +561,27 @@ class RecordingWriter:
         # every index_every episodes, then every tenth more: a rewrite costs O(rows), so O(1) an episode
         if self.index_every and self.episodes - self._indexed >= max(self.index_every, self._indexed // 10):
             self._indexed = self.episodes
-            if self._thread is None:  # inline, or a process: the index waits for the files it lists
+            if self._process is not None:  # the files the child has reported written: no waiting for it
+                self._index_written()
+            elif self._thread is None:  # inline
                 self.drain()
                 self._index_new()
             else:  # on the writer thread, after the episodes' files: the stepping thread does not wait
                 writing, self._writing, new, self._new = self._writing, [], self._new, []
                 self._thread.submit(lambda: (_fill_bytes(writing), self._index.add(new), self._index.write()))
         return row
+
+    def _index_written(self) -> None:
+        """The index with every finished episode whose file is written by now (a writer process's
+        reports); the rest wait for the next index. Waiting for the child here stalled a recording
+        of short 224x224 episodes by ~2 ms an episode at each periodic index."""
+        self._process.check()
+        _fill_bytes(self._writing)
+        self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]
+        written = [row for row in self._new if row["bytes"] is not None]
+        self._new = [row for row in self._new if row["bytes"] is None]
+        self._index.add(written)
+        self._index.write()
 
     def _index_new(self) -> Path:
         """The index with every finished episode (after `drain()`: their files written)."""
