@@ -257,3 +257,17 @@ def test_the_periodic_index_lists_only_files_the_child_has_written(tmp_path):
     rows = Recording(out).index.to_pylist()
     assert len(rows) == 10 and all((out / r["file"]).stat().st_size == r["bytes"] for r in rows)
     env.close()
+
+
+def test_a_module_beside_the_callers_script_cannot_shadow_the_childs_standard_library(tmp_path):
+    """A project's own `types.py` next to its script is first on that script's path; the child,
+    started from it, still imports the standard library's."""
+    (tmp_path / "types.py").write_text("raise ImportError('the project types.py, not the standard library')\n")
+    script = tmp_path / "record.py"
+    script.write_text(f"import sys; sys.path.insert(1, {str(Path(__file__).parent)!r})\n"
+                      "from test_writer_process import record_random\n"
+                      f"record_random(__import__('pathlib').Path({str(tmp_path / 'rec')!r}), 'process', n=2)\n"
+                      "print('done')\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.count("done") == 1, out.stderr
+    assert len(ids(tmp_path / "rec")) == 2

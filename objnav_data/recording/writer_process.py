@@ -30,6 +30,11 @@ from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, Rin
 from objnav_data.recording.writer_thread import owned_array
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
+# ... isolated (-I: no script directory, current directory or PYTHON* variables on its path), with
+# this process's path after its own: everything importable here is importable there, and a
+# caller's `types.py` or `queue.py` beside its script cannot stand in for the standard library's
+_START = ("import runpy, sys; sys.path += [p for p in sys.argv.pop(1).split(__import__('os').pathsep) "
+          f"if p not in sys.path]; runpy.run_module({CHILD!r}, run_name='__main__', alter_sys=True)")
 BATCH = 16  # messages held back at most before they go down the pipe together
 PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it: ~80 single 64x64 steps of slack
 
@@ -47,11 +52,10 @@ class WriterProcess:
         _widen(jobs_out)
         self._ring = RingWriter()
         fds = (jobs_in, replies_out, self._ring.fd) + ((lock_fd,) if lock_fd is not None else ())
-        self._proc = subprocess.Popen([sys.executable, "-m", CHILD, str(jobs_in), str(replies_out),
-                                       str(self._ring.fd), str(self._ring.capacity),
+        self._proc = subprocess.Popen([sys.executable, "-I", "-c", _START, os.pathsep.join(filter(None, sys.path)),
+                                       str(jobs_in), str(replies_out), str(self._ring.fd), str(self._ring.capacity),
                                        os.fspath(episodes_dir)],  # the directory too, for `ps`
-                                      pass_fds=fds, stdin=subprocess.DEVNULL,
-                                      env={**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, sys.path))})
+                                      pass_fds=fds, stdin=subprocess.DEVNULL)
         os.close(jobs_in)
         os.close(replies_out)
         self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
