@@ -19,8 +19,8 @@ from objnav_data.env.visit_grid import VisitGrid
 
 def _pickled_as_fields(cls):
     """`cls` (a dataclass with slots) pickled as its constructor's arguments: a StepRecord takes
-    1.5 us so against 6 with the Python `__getstate__` dataclasses give a class with slots, and the
-    recorder's writer process and the env workers pickle one a step."""
+    3.9 us so against 6.1 with the Python `__getstate__` dataclasses give a class with slots, and
+    the recorder's writer process and the env workers pickle one a step."""
     fields = operator.attrgetter(*cls.__slots__)
     cls.__reduce__ = lambda self: (cls, fields(self))
     return cls

@@ -574,7 +574,7 @@ class RecordingWriter:
     def _index_written(self) -> None:
         """The index with every finished episode whose file is written by now (a writer process's
         reports); the rest wait for the next index. Waiting for the child here stalled a recording
-        of short 224x224 episodes by ~2 ms an episode at each periodic index."""
+        of short 224x224 episodes for 10-25 ms at each periodic index."""
         self._process.check()
         _fill_bytes(self._writing)
         self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]

@@ -1,5 +1,5 @@
-"""The writer process's side (`writer_process.WriterProcess` starts it as `python -m
-objnav_data.recording.writer_child JOBS_FD REPLIES_FD RING_FD RING_BYTES DIR`): batches of
+"""The writer process's side (`writer_process.WriterProcess` runs this module in an isolated
+interpreter with the arguments JOBS_FD REPLIES_FD RING_FD RING_BYTES DIR): batches of
 messages from the pipe, their frames from the shared ring (`frame_ring`), turned into episode files
 by `EpisodeWriter`s, in order, until told to stop or the parent is gone.
 

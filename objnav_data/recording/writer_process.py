@@ -6,7 +6,7 @@ memory the child maps (`frame_ring`) and pickles the rest (its records) into a p
 env's step as one message (`step_all`). Neither side waits in a syscall for the other in the
 steady state: the child naps on a timer when it finds the pipe empty (`writer_child`), and tells
 how far it has read the ring, and how many replies it has sent, in the ring's control words. A
-fresh interpreter takes ~1.5 s to start.
+fresh interpreter takes 0.7-1.5 s to start (its imports alone, numba's among them, ~0.4 s).
 
 Crash safety as the thread's: a step reaches the pipe at the latest with the next `BATCH`
 messages, and an episode's last step at once, so a kill of this process loses at most the steps
