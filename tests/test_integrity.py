@@ -77,6 +77,11 @@ def test_crcs_written_and_valid_for_the_mcap_library(recordings, compression):
         data_end = next(r for r in raw if type(r).__name__ == "DataEnd")
         assert chunks and all(c.uncompressed_crc != 0 for c in chunks) and data_end.data_section_crc != 0
         assert {c.compression for c in chunks} == {"" if compression == "none" else compression}
+        # schemas and channels inside the chunks, as the mcap library's writer puts them (compressed
+        # with the messages); at the top level only their copies in the summary section
+        for kind in ("Schema", "Channel"):
+            top = sum(type(r).__name__ == kind for r in raw)
+            assert top > 0 and sum(type(r).__name__ == kind for r in records) == 2 * top
         with open(path, "rb") as f:  # seeking reader, chunk CRCs validated
             n = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
         assert n == sum(1 for r in records if type(r).__name__ == "Message") > 0

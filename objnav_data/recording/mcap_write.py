@@ -76,7 +76,7 @@ class McapWriter:
         sid = len(self._schemas) + 1
         rec = _record(OP_SCHEMA, _U16.pack(sid) + _str(name) + _str(encoding) + _bytes(data))
         self._schemas.append(rec)
-        self._pending.append(rec)
+        self._in_chunk(rec)
         return sid
 
     def registered(self) -> tuple[tuple[bytes, ...], tuple[bytes, ...]]:
@@ -89,15 +89,23 @@ class McapWriter:
         if self._schemas or self._channels:
             raise ValueError("add_records before any schema or channel is registered")
         self._schemas, self._channels = list(schemas), list(channels)
-        self._pending += schemas
-        self._pending += channels
+        for rec in (*schemas, *channels):
+            self._in_chunk(rec)
+
+    def _in_chunk(self, rec: bytes) -> None:
+        """A schema or channel record into the next chunk, ahead of the messages that use it, as the
+        mcap library's writer puts them: compressed with them and covered by the chunk's CRC. A
+        short episode's file carries ~9 kB of schemas in its data section (and again, as it must be,
+        uncompressed in its summary): zstd makes that ~2 kB."""
+        self._chunk_parts.append(rec)
+        self._chunk_size += len(rec)
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
         cid = len(self._channels) + 1
         rec = _record(OP_CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _str(topic) + _str(message_encoding)
                       + _U32.pack(0))
         self._channels.append(rec)
-        self._pending.append(rec)
+        self._in_chunk(rec)
         return cid
 
     def add_message(self, channel_id: int, log_time: int, data, publish_time: int, sequence: int = 0) -> None:
@@ -159,6 +167,8 @@ class McapWriter:
             self._write(pending)
             return
         parts, uncompressed, chunk_index, t0, t1 = chunk
+        has_messages = t0 is not None  # else schemas and channels alone: its times are 0, as MCAP has them
+        t0, t1 = (t0, t1) if has_messages else (0, 0)
         if self.compression:
             raw = b"".join(parts)
             chunk_crc = crc32(raw)
@@ -209,8 +219,9 @@ class McapWriter:
             + _U64.pack(chunk_length) + _U32.pack(len(index_map)) + index_map
             + _U64.pack(pos - chunk_start - chunk_length) + _str(self.compression) + _U64.pack(compressed)
             + _U64.pack(uncompressed))))
-        self._start_time = t0 if self._start_time is None else min(self._start_time, t0)
-        self._end_time = t1 if self._end_time is None else max(self._end_time, t1)
+        if has_messages:
+            self._start_time = t0 if self._start_time is None else min(self._start_time, t0)
+            self._end_time = t1 if self._end_time is None else max(self._end_time, t1)
 
     def _write_summary(self, counts: bytes, n_messages: int) -> None:
         self._write([_record(OP_DATA_END, _U32.pack(self._data_crc))], crc=False)
