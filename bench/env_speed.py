@@ -20,6 +20,56 @@ from objnav_data.env import make_env
 from machine import describe  # bench/, the script's directory
 
 
+def bench_env(size: int, reward: str):
+    return make_env(split="val", procedural_scenes=2, episodes_per_scene=12, width=size, height=size,
+                    reward=reward, max_steps=100_000)
+
+
+def loops(env, steps: int, stop_p: float, rng: np.random.Generator) -> tuple:
+    """(run_env, run_raw): the same actions from the same starts and noise seeds through the env
+    and through its raw controller (every frame read); each returns its seconds."""
+    controller = env.controller
+    actions = [5 if rng.random() < stop_p else int(rng.integers(0, 5)) for _ in range(steps)]
+    episodes = [int(k) for k in rng.integers(0, len(env.episodes), steps)]
+
+    def run_env() -> float:
+        k = 0
+        t0 = time.perf_counter()
+        env.reset(options={"episode_index": episodes[0], "noise_seed": 0})
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                k += 1
+                env.reset(options={"episode_index": episodes[k], "noise_seed": k})
+        return time.perf_counter() - t0
+
+    def start(k: int) -> None:  # what the env's reset asks of the controller
+        ep = env.episodes.episodes[episodes[k]]
+        if controller.last_event.metadata["sceneName"] != ep.scene:
+            controller.reset(ep.scene)
+        controller.set_noise_seed(k)
+        x, y, z = ep.initial_position
+        controller.step(action="TeleportFull", position={"x": x, "y": y, "z": z},
+                        rotation={"x": 0.0, "y": ep.initial_orientation, "z": 0.0},
+                        horizon=ep.initial_horizon, standing=True).frame
+
+    names = env.action_names
+
+    def run_raw() -> float:
+        k = 0
+        t0 = time.perf_counter()
+        start(0)
+        for a in actions:
+            if a == 5:  # Stop moves nothing; the episode ends and the next one starts
+                k += 1
+                start(k)
+            else:
+                controller.step(action=names[a]).frame
+        return time.perf_counter() - t0
+
+    return run_env, run_raw
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=3000)
@@ -27,49 +77,10 @@ def main() -> None:
     ap.add_argument("--reward", default="explore-till-seen-count")
     args = ap.parse_args()
     print(describe(), flush=True)
-    env = make_env(split="val", procedural_scenes=2, episodes_per_scene=12, width=args.size, height=args.size,
-                   reward=args.reward, max_steps=100_000)
-    controller = env.controller
+    env = bench_env(args.size, args.reward)
     rng = np.random.default_rng(0)
     for regime, stop_p in (("no resets", 0.0), ("resets included", 1 / 6)):
-        actions = [5 if rng.random() < stop_p else int(rng.integers(0, 5)) for _ in range(args.steps)]
-        episodes = [int(k) for k in rng.integers(0, len(env.episodes), args.steps)]
-
-        def run_env() -> float:
-            k = 0
-            t0 = time.perf_counter()
-            env.reset(options={"episode_index": episodes[0], "noise_seed": 0})
-            for a in actions:
-                _, _, term, trunc, _ = env.step(a)
-                if term or trunc:
-                    k += 1
-                    env.reset(options={"episode_index": episodes[k], "noise_seed": k})
-            return time.perf_counter() - t0
-
-        def start(k: int) -> None:  # what the env's reset asks of the controller
-            ep = env.episodes.episodes[episodes[k]]
-            if controller.last_event.metadata["sceneName"] != ep.scene:
-                controller.reset(ep.scene)
-            controller.set_noise_seed(k)
-            x, y, z = ep.initial_position
-            controller.step(action="TeleportFull", position={"x": x, "y": y, "z": z},
-                            rotation={"x": 0.0, "y": ep.initial_orientation, "z": 0.0},
-                            horizon=ep.initial_horizon, standing=True).frame
-
-        names = env.action_names
-
-        def run_raw() -> float:
-            k = 0
-            t0 = time.perf_counter()
-            start(0)
-            for a in actions:
-                if a == 5:  # Stop moves nothing; the episode ends and the next one starts
-                    k += 1
-                    start(k)
-                else:
-                    controller.step(action=names[a]).frame
-            return time.perf_counter() - t0
-
+        run_env, run_raw = loops(env, args.steps, stop_p, rng)
         run_env()  # warm-up: compiled kernels, camera tables, distance fields
         raw = min(run_raw() for _ in range(2))
         wrapped = min(run_env() for _ in range(2))

@@ -126,7 +126,7 @@ class ObjectNavEnv(gym.Env):
         if self.observed is not None:
             self._observe()
         self.terminated = self.truncated = False
-        record = self._record(dict.fromkeys(rewards.BREAKDOWN_KEYS, 0.0), 0.0, True, self.seen)
+        record = self._record(dict.fromkeys(rewards.BREAKDOWN_KEYS, 0.0), 0.0, True, self.seen, 1)
         return self._obs(), info_dict(record, ep, start=self.episode_start())
 
     # ----- stepping -----
@@ -171,15 +171,17 @@ class ObjectNavEnv(gym.Env):
         m = self._event.metadata
         p = m["agent"]["position"]
         pos = (p["x"], p["z"])
-        self.path_length += math.hypot(pos[0] - self._pos[0], pos[1] - self._pos[1])
-        self._pos = pos
-        self.cell = self.grid.cell_of(*pos)
-        self.counts[self.cell] += 1
-        visits = int(self.counts[self.cell])
+        moved = pos != self._pos  # turns, looks, Stop and failed moves keep the cell and the geodesic
+        if moved:
+            self.path_length += math.hypot(pos[0] - self._pos[0], pos[1] - self._pos[1])
+            self._pos = pos
+            self.cell = self.grid.cell_of(*pos)
+        visits = self.counts.item(self.cell) + 1  # (a Python int: numpy scalars cost more, every step)
+        self.counts[self.cell] = visits
         self.cells_visited += visits == 1
         visible = self.target_visible()
         success = stop and visible
-        geodesic = self._geodesic()
+        geodesic = self._geodesic() if moved else self.geodesic
         d_geo = 0.0 if geodesic is None or self.geodesic is None or not math.isfinite(geodesic - self.geodesic) \
             else geodesic - self.geodesic
         d_explored = self._observe() if self.observed is not None else 0.0
@@ -195,7 +197,7 @@ class ObjectNavEnv(gym.Env):
         self.returns += reward
         self.terminated = stop
         self.truncated = not stop and self.t >= self.config.max_steps
-        record = self._record(breakdown, reward, bool(m["lastActionSuccess"]) if not stop else True, visible)
+        record = self._record(breakdown, reward, bool(m["lastActionSuccess"]) if not stop else True, visible, visits)
         end = self.episode_end(success) if self.terminated or self.truncated else None
         return self._obs(), reward, self.terminated, self.truncated, info_dict(record, self.episode, end=end)
 
@@ -206,13 +208,14 @@ class ObjectNavEnv(gym.Env):
             obs["depth"] = np.minimum(self._event.depth_frame, MAX_DEPTH)[..., None].astype(np.float32, copy=False)
         return obs
 
-    def _record(self, breakdown: dict, reward: float, last_success: bool, visible: bool) -> StepRecord:
+    def _record(self, breakdown: dict, reward: float, last_success: bool, visible: bool, visits: int) -> StepRecord:
         a = self._event.metadata["agent"]
+        position = a["position"]
         return StepRecord(
-            step=self.t, position=(a["position"]["x"], a["position"]["y"], a["position"]["z"]),
+            step=self.t, position=(position["x"], position["y"], position["z"]),
             rotation=a["rotation"]["y"], horizon=a["cameraHorizon"], last_action_success=last_success,
             target_visible=bool(visible), target_seen=self.seen, cell=self.cell,
-            cell_visits=int(self.counts[self.cell]), cells_visited=self.cells_visited, n_grid=self.grid.n_grid,
+            cell_visits=visits, cells_visited=self.cells_visited, n_grid=self.grid.n_grid,
             path_length=self.path_length, geodesic_distance=self.geodesic, reward=reward,
             reward_breakdown=breakdown, intrinsic_inputs=self.intrinsic_inputs)
 

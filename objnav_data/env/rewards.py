@@ -92,9 +92,10 @@ def reward_config(name: str, **overrides: float) -> RewardConfig:
     return replace(RewardConfig(scheme=name), **{**_DEFAULTS.get(name, {}), **overrides})
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class RewardInputs:
-    """What one step did, as the reward schemes need it."""
+    """What one step did, as the reward schemes need it. Read-only by convention (not frozen: a
+    frozen dataclass's constructor sets each field through object.__setattr__, every env step)."""
 
     t: int  # step index within the episode, 0 for the first action
     success: bool  # Stop issued with the target visible

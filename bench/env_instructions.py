@@ -1,0 +1,100 @@
+"""ObjectNavEnv's per-step overhead over the raw controller in instructions, which this VM's noise
+does not move (`bench/env_speed.py` measures it in seconds: two runs a minute apart gave -4% and
++89% on 2026-12-19).
+
+Run: .venv/bin/python bench/env_instructions.py [--steps 600] [--size 64] [--reward explore-till-seen-count]
+
+Each side (the env, the raw controller; the loops of bench/env_speed.py, resets included: Stop
+with p 1/6) runs in its own Python under valgrind's callgrind, instrumented only around its timed
+loop (after two warm-up runs), by a helper built here with gcc from valgrind's `callgrind.h`.
+Prints instructions per step of each side and the env's overhead; two runs of one side agreed
+within 0.3%. Instructions are not seconds: the env's Python runs at a lower rate of instructions
+per cycle than the controller's numba kernels, so its overhead in time is larger. Needs valgrind,
+gcc and valgrind's headers (Debian: valgrind).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HELPER = """#include <valgrind/callgrind.h>
+void objnav_cg_start(void) { CALLGRIND_ZERO_STATS; CALLGRIND_START_INSTRUMENTATION; }
+void objnav_cg_stop(void) { CALLGRIND_STOP_INSTRUMENTATION; CALLGRIND_DUMP_STATS; }
+"""
+
+
+def build_helper(folder: Path) -> Path:
+    header = Path("/usr/include/valgrind/callgrind.h")
+    if not shutil.which("valgrind") or not shutil.which("gcc") or not header.exists():
+        sys.exit("env_instructions: needs valgrind, gcc and /usr/include/valgrind/callgrind.h "
+                 "(Debian: apt install valgrind gcc)")
+    src, lib = folder / "cg.c", folder / "libobjnav_cg.so"
+    src.write_text(HELPER)
+    subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-o", str(lib), str(src)], check=True)
+    return lib
+
+
+def child(side: str, steps: int, size: int, reward: str, helper: str) -> None:
+    """One side, under callgrind: warm up twice, then the instrumented loop."""
+    import numpy as np
+
+    from env_speed import bench_env, loops  # bench/, the script's directory
+
+    cg = ctypes.CDLL(helper)
+    env = bench_env(size, reward)
+    run_env, run_raw = loops(env, steps, 1 / 6, np.random.default_rng(0))
+    run = run_env if side == "env" else run_raw
+    run()
+    run()  # every scene built, every kernel loaded, every cache warm
+    cg.objnav_cg_start()
+    run()
+    cg.objnav_cg_stop()
+
+
+def count(side: str, args, helper: Path, folder: Path) -> int:
+    out = subprocess.run(["valgrind", "--tool=callgrind", "--instr-atstart=no",
+                          f"--callgrind-out-file={folder}/callgrind.{side}.%p",
+                          sys.executable, __file__, "--child", side, "--steps", str(args.steps),
+                          "--size", str(args.size), "--reward", args.reward, "--helper", str(helper)],
+                         capture_output=True, text=True)
+    found = re.search(r"Collected : (\d+)", out.stderr)
+    if out.returncode != 0 or not found:
+        sys.exit(f"env_instructions: the {side} side failed under valgrind:\n{out.stderr[-2000:]}")
+    return int(found.group(1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--reward", default="explore-till-seen-count")
+    ap.add_argument("--child", choices=("env", "raw"))
+    ap.add_argument("--helper")
+    args = ap.parse_args()
+    if args.child:
+        child(args.child, args.steps, args.size, args.reward, args.helper)
+        return
+    from machine import describe  # bench/, the script's directory
+
+    print(describe(), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        helper = build_helper(folder)
+        n = {side: count(side, args, helper, folder) for side in ("raw", "env")}
+    per = {side: v / args.steps for side, v in n.items()}
+    print(f"{args.steps} steps at {args.size}x{args.size}, reward {args.reward}, resets included: raw controller "
+          f"{per['raw'] / 1e3:,.1f}k instructions a step, env {per['env'] / 1e3:,.1f}k; the env adds "
+          f"{(per['env'] - per['raw']) / 1e3:,.1f}k ({100 * (n['env'] / n['raw'] - 1):.1f}%)")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    main()
