@@ -48,9 +48,11 @@ class TrainingRecorder:
             self.episodes[i] = self._begin(obs, i, infos)
 
     def close(self) -> None:
-        for ep in self.episodes:
-            ep.abort()  # episodes in flight stay as readable .part files
-        self.writer.close()
+        """The episodes in flight ended as truncated ones (their steps kept), then the index."""
+        try:
+            self.writer.end_in_flight(self.episodes)
+        finally:
+            self.writer.close()
 
 
 def _own(obs: dict, i: int) -> dict:

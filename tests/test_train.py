@@ -8,6 +8,7 @@ import pyarrow.parquet as pq
 import torch
 
 from killing import kill_when
+from objnav_data.cli.main import main as data_main
 from objnav_train.cli import main as train_main
 
 SMALL = ["--workers", "2", "--rollout", "16", "--size", "32", "--checkpoint-every", "1", "--val-episodes", "4",
@@ -47,8 +48,13 @@ def test_short_run_writes_a_run_directory(tmp_path, capsys):
     ep = next(r.episodes(frames=False))
     assert ep.steps["has_policy"][:-1].all() and ep.action_probs.shape[1] == 6
     assert np.allclose(ep.action_probs.sum(1), 1.0, atol=1e-5) and ep.values.shape[1] == 1
-    steps = sum(len(e.steps["step"]) - 1 for e in r.episodes(frames=False))
-    assert steps <= 96
+    # every one of them: the episodes in flight at the end are kept as truncated ones, and the
+    # recording a finished run leaves is whole (no .part files for repair)
+    episodes = list(r.episodes(frames=False))
+    assert sum(int((e.steps["action"] >= 0).sum()) for e in episodes) == 96
+    assert sum(e.summary is None or e.summary.get("ended_by") == "truncated" for e in episodes) >= 1
+    assert not list((rec / "episodes").glob(".*.part"))
+    assert data_main(["verify", str(rec)]) == 0
     # evaluation tables and the distance curve, and the training curves
     assert train_main(["eval", str(run), "--split", "both", "--episodes", "4"]) == 0
     table = pq.read_table(run / "eval" / "eval_table.parquet").to_pylist()

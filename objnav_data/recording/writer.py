@@ -42,6 +42,8 @@ from objnav_data.errors import ObjnavError
 from objnav_data.recording import schema as rs
 from objnav_data.recording.lock import WriterLock
 from objnav_data.recording.mcap_write import McapWriter
+from objnav_data.recording.reader import index_row as file_index_row
+from objnav_data.recording.repair import repair_file
 from objnav_data.recording.schema import BREAKDOWN_FIELDS, IndexFile, recording_id_of, schema_data
 from objnav_data.recording.writer_process import WriterProcess
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread, owned
@@ -570,6 +572,20 @@ class RecordingWriter:
                 writing, self._writing, new, self._new = self._writing, [], self._new, []
                 self._thread.submit(lambda: (_fill_bytes(writing), self._index.add(new), self._index.write()))
         return row
+
+    def end_in_flight(self, episodes: list) -> None:
+        """End episodes still in progress (a training run's, when it stops) as truncated episodes:
+        their steps written, their files made whole (`repair_file`: `ended_by` truncated) and their
+        rows in the index, so that a run which ended normally leaves a recording `verify` calls
+        whole instead of `.part` files for `repair`. A kill still leaves `.part` files."""
+        for episode in episodes:
+            episode.abort()  # its steps so far flushed to its .part file
+        self.drain()
+        for episode in episodes:
+            part = self.episodes_dir / f".{episode_file_name(episode.record_id)}.part"
+            if part.exists():
+                final, _ = repair_file(part)
+                self._new.append(file_index_row(final, self.directory))
 
     def _index_written(self) -> None:
         """The index with every finished episode whose file is written by now (a writer process's
