@@ -42,6 +42,10 @@ def recording_digest(directory: Path) -> str:
         _update(h, ep.metadata)
         summary = ep.summary and {k: v for k, v in ep.summary.items()
                                   if not (k in NEWER_SUMMARY_FIELDS and v == NEWER_SUMMARY_FIELDS[k])}
+        if summary and summary.get("ended_by") == "truncated":
+            # an episode cut short: until b893340 a training run left those in flight at its end as
+            # .part files without a summary; what the run decided (steps, frames) is hashed as before
+            summary = None
         _update(h, summary)
         for name in sorted(ep.steps):
             if name != "log_time_ns":

@@ -101,8 +101,11 @@ def test_a_vector_step_as_one_message_writes_what_each_episode_would(tmp_path, m
     record_vector(tmp_path / "thread", "thread", size=size)
     assert len(ids(tmp_path / "process")) >= 8
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "thread")
-    parts = sorted(p.name for p in (tmp_path / "process" / "episodes").glob(".*.part"))
-    assert len(parts) == 4 and parts == sorted(p.name for p in (tmp_path / "thread" / "episodes").glob(".*.part"))
+    # the 4 envs' episodes in flight at the end: ended as truncated episodes by either writer
+    for side in ("process", "thread"):
+        assert not list((tmp_path / side / "episodes").glob(".*.part"))
+        rows = Recording(tmp_path / side).index.to_pylist()
+        assert sum(r["ended_by"] == "truncated" for r in rows) == 4, side
     # the policy's outputs arrived per env: the intrinsic reward of each step is in its file
     assert all(np.isfinite(e.steps["r_intrinsic"][:-1]).all() for e in Recording(tmp_path / "process").episodes())
 
