@@ -17,13 +17,17 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import os
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
+
+from env_speed import bench_env, loops  # bench/, the script's directory
+from machine import describe  # bench/, likewise
 
 HELPER = """#include <valgrind/callgrind.h>
 void objnav_cg_start(void) { CALLGRIND_ZERO_STATS; CALLGRIND_START_INSTRUMENTATION; }
@@ -44,10 +48,6 @@ def build_helper(folder: Path) -> Path:
 
 def child(side: str, steps: int, size: int, reward: str, helper: str) -> None:
     """One side, under callgrind: warm up twice, then the instrumented loop."""
-    import numpy as np
-
-    from env_speed import bench_env, loops  # bench/, the script's directory
-
     cg = ctypes.CDLL(helper)
     env = bench_env(size, reward)
     run_env, run_raw = loops(env, steps, 1 / 6, np.random.default_rng(0))
@@ -82,8 +82,6 @@ def main() -> None:
     if args.child:
         child(args.child, args.steps, args.size, args.reward, args.helper)
         return
-    from machine import describe  # bench/, the script's directory
-
     print(describe(), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -96,5 +94,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     main()

@@ -46,6 +46,16 @@ def record_random(out: Path, writer: str, n: int = 6, size: int = SIZE, depth: b
     env.close()
 
 
+def record_from_script(script: Path, out: Path) -> subprocess.CompletedProcess:
+    """`record_random` with the process writer, run by a script of no main guard at `script`
+    (its folder first on its path, as Python puts it); prints 'done' at the end."""
+    script.write_text(f"import sys; sys.path.insert(1, {str(Path(__file__).parent)!r})\n"
+                      "from test_writer_process import record_random\n"
+                      f"record_random(__import__('pathlib').Path({str(out)!r}), 'process', n=2)\n"
+                      "print('done')\n")
+    return subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+
+
 def ids(out: Path) -> list[str]:
     return sorted(e.record_id for e in Recording(out).episodes(frames=False))
 
@@ -174,12 +184,7 @@ def test_sigkill_of_the_recorder_keeps_every_finished_episode(tmp_path, size):
 def test_the_child_runs_from_a_script_without_a_main_guard(tmp_path):
     """The child is a fresh interpreter on its own module: a caller's unguarded script is not
     imported again (as multiprocessing's spawn would)."""
-    script = tmp_path / "unguarded.py"
-    script.write_text(f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
-                      "from test_writer_process import record_random\n"
-                      f"record_random(__import__('pathlib').Path({str(tmp_path / 'rec')!r}), 'process', n=2)\n"
-                      "print('done')\n")
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    out = record_from_script(tmp_path / "unguarded.py", tmp_path / "rec")
     assert out.returncode == 0 and out.stdout.count("done") == 1, out.stderr
     assert data_main(["verify", str(tmp_path / "rec")]) == 0
 
@@ -266,11 +271,6 @@ def test_a_module_beside_the_callers_script_cannot_shadow_the_childs_standard_li
     """A project's own `types.py` next to its script is first on that script's path; the child,
     started from it, still imports the standard library's."""
     (tmp_path / "types.py").write_text("raise ImportError('the project types.py, not the standard library')\n")
-    script = tmp_path / "record.py"
-    script.write_text(f"import sys; sys.path.insert(1, {str(Path(__file__).parent)!r})\n"
-                      "from test_writer_process import record_random\n"
-                      f"record_random(__import__('pathlib').Path({str(tmp_path / 'rec')!r}), 'process', n=2)\n"
-                      "print('done')\n")
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    out = record_from_script(tmp_path / "record.py", tmp_path / "rec")
     assert out.returncode == 0 and out.stdout.count("done") == 1, out.stderr
     assert len(ids(tmp_path / "rec")) == 2

@@ -99,7 +99,7 @@ class RingWriter:
         (or ever, for an array larger than the ring)."""
         size = ring_bytes(array)
         start = self.head
-        released = max(int(self._control[0]), self._floor)
+        released = self.released
         empty = start == released  # the child has taken everything out
         if start % self.capacity and (empty or start % self.capacity + size > self.capacity):
             # on at the next lap: never across the end, and from the start whenever the ring is

@@ -236,7 +236,7 @@ class EpisodeWriter:
         self.action_names = start.config.action_names
         folder = os.fspath(directory)  # paths as strings: pathlib's joins took ~30 us an episode
         self.final = os.path.join(folder, episode_file_name(record_id))
-        self.part = os.path.join(folder, f".{record_id}.mcap.part")
+        self.part = os.path.join(folder, part_file_name(record_id))
         self._file = open(self.part, "wb", buffering=0)
         self._w = McapWriter(self._file, compression=COMPRESSIONS[options.compression])  # chunks cut by flush()
         schemas, channels, self._channels = channel_records(options.image_codec, bool(start.config.depth))
@@ -470,6 +470,11 @@ def episode_file_name(record_id: str) -> str:
     return f"{record_id}.mcap"
 
 
+def part_file_name(record_id: str) -> str:
+    """The file of an episode in flight, renamed to `episode_file_name` when it ends."""
+    return f".{episode_file_name(record_id)}.part"
+
+
 def index_row(record_id: str, start: EpisodeStart, policy: str, end: EpisodeEnd, last: StepRecord,
               n_bytes: int | None = None) -> dict:
     """A finished episode's index row, from its start, its end and its last step's record (the
@@ -579,10 +584,9 @@ class RecordingWriter:
         rows in the index, so that a run which ended normally leaves a recording `verify` calls
         whole instead of `.part` files for `repair`. A kill still leaves `.part` files."""
         for episode in episodes:
-            episode.abort()  # its steps so far flushed to its .part file
-        self.drain()
+            episode.abort()  # its steps so far in its .part file (each kind's abort waits for that)
         for episode in episodes:
-            part = self.episodes_dir / f".{episode_file_name(episode.record_id)}.part"
+            part = self.episodes_dir / part_file_name(episode.record_id)
             if part.exists():
                 final, _ = repair_file(part)
                 self._new.append(file_index_row(final, self.directory))
