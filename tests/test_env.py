@@ -101,6 +101,42 @@ def test_real_robothor_episodes_on_embedded_backend(robothor_dir):
     assert np.mean([r["success"] for r in results]) >= 0.75
 
 
+def test_target_lookup_kept_per_scene_agrees_with_a_scan_of_the_objects(robothor_dir):
+    """The target's objects are found once per scene and target type; visibility and the targets
+    an episode records stay those of a full scan, across scenes and types and after the objects'
+    list changes its order."""
+    env = make_env(dataset_dir=str(robothor_dir), split="val", scenes=("FloorPlan_Val1_1", "FloorPlan_Val2_2"),
+                   width=32, height=32, order="sequential")
+    picks = list(range(0, len(env.episodes), 37))
+    assert len({(env.episodes.episodes[k].scene, env.episodes.episodes[k].object_type) for k in picks}) >= 4
+
+    def scan(objects, target):
+        return [o for o in objects if o["objectType"] == target]
+
+    seen_some = 0
+    for k in picks + picks[:3]:  # a second visit finds its lookup kept
+        _, info = env.reset(options={"episode_index": k, "noise_seed": k})
+        target = env.episode.object_type
+        want = scan(env.last_event.metadata["objects"], target)
+        assert [t.object_id for t in info["episode_start"].targets] == [o["objectId"] for o in want]
+        expert = ExpertPolicy()  # walks to the target: both answers get judged
+        for _ in range(40):
+            _, _, term, trunc, info = env.step(expert(env))
+            objects = env.last_event.metadata["objects"]
+            assert info["target_visible"] == any(o["visible"] for o in scan(objects, target))
+            seen_some += info["target_visible"]
+            if term or trunc:
+                break
+    assert seen_some > 0  # visible and not visible both judged
+    # the objects' list reordered (as another backend might give it): found again, not misread
+    ev = env.last_event
+    ev.metadata["objects"] = objects = ev.metadata["objects"][::-1]
+    assert env.target_visible() == any(o["visible"] for o in scan(objects, target))
+    assert env._target_idx == [i for i, o in enumerate(objects) if o["objectType"] == target]
+    assert [t.object_id for t in env.episode_start().targets] == [o["objectId"] for o in scan(
+        env._start_objects, target)]
+
+
 def test_expert_succeeds_random_does_not():
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=24, width=48, height=48, order="sequential")
     expert = [run_episode(env, ExpertPolicy(), options={"noise_seed": k}) for k in range(len(env.episodes))]

@@ -57,6 +57,7 @@ class ObjectNavEnv(gym.Env):
         self._grids: dict[str, VisitGrid] = {}
         self._target_idx: list[int] | None = None  # where the target's objects are in metadata["objects"]
         self._n_objects = 0
+        self._targets_found: dict[tuple[str, str, int], list[int]] = {}  # (scene, type, n objects): indices
         self._order_pos = 0
         self._event = None
         self.episode = None  # the dataset Episode in progress
@@ -126,7 +127,7 @@ class ObjectNavEnv(gym.Env):
         if self.observed is not None:
             self._observe()
         self.terminated = self.truncated = False
-        record = self._record(dict.fromkeys(rewards.BREAKDOWN_KEYS, 0.0), 0.0, True, self.seen, 1)
+        record = self._record(rewards.zero_breakdown(), 0.0, True, self.seen, 1)
         return self._obs(), info_dict(record, ep, start=self.episode_start())
 
     # ----- stepping -----
@@ -137,14 +138,30 @@ class ObjectNavEnv(gym.Env):
 
     def target_visible(self) -> bool:
         """Whether an object of the episode's target type is visible now (what Stop is judged on)."""
-        target = self.episode.object_type
         objects = self._event.metadata["objects"]
+        target = self.episode.object_type
+        idx = self._target_indices(objects)
+        visible = False
+        for i in idx:  # (a loop, not any() over a generator: every env step)
+            o = objects[i]
+            if o["objectType"] != target:  # the list changed its order: find the targets again
+                self._target_idx = None
+                return self.target_visible()
+            visible = visible or o["visible"]
+        return visible
+
+    def _target_indices(self, objects: list) -> list[int]:
+        """Where the target type's objects are in `objects`: found once per scene and target, as a
+        scene's list keeps its order (checked by the callers, by type, and here, by length)."""
         idx = self._target_idx
-        if idx is None or len(objects) != self._n_objects or any(objects[i]["objectType"] != target for i in idx):
-            # (re)find the target's objects: the list of a scene keeps its order, so once per episode
-            idx = self._target_idx = [i for i, o in enumerate(objects) if o["objectType"] == target]
-            self._n_objects = len(objects)
-        return any(objects[i]["visible"] for i in idx)
+        if idx is None or len(objects) != self._n_objects:
+            target = self.episode.object_type
+            key = (self._event.metadata["sceneName"], target, len(objects))
+            idx = self._targets_found.get(key)
+            if idx is None or any(objects[i]["objectType"] != target for i in idx):
+                idx = self._targets_found[key] = [i for i, o in enumerate(objects) if o["objectType"] == target]
+            self._target_idx, self._n_objects = idx, len(objects)
+        return idx
 
     def _geodesic(self) -> float | None:
         if self.config.sim == "embedded" or self.config.reward.needs_geodesic:
@@ -211,20 +228,34 @@ class ObjectNavEnv(gym.Env):
     def _record(self, breakdown: dict, reward: float, last_success: bool, visible: bool, visits: int) -> StepRecord:
         a = self._event.metadata["agent"]
         position = a["position"]
-        return StepRecord(
-            step=self.t, position=(position["x"], position["y"], position["z"]),
-            rotation=a["rotation"]["y"], horizon=a["cameraHorizon"], last_action_success=last_success,
-            target_visible=bool(visible), target_seen=self.seen, cell=self.cell,
-            cell_visits=visits, cells_visited=self.cells_visited, n_grid=self.grid.n_grid,
-            path_length=self.path_length, geodesic_distance=self.geodesic, reward=reward,
-            reward_breakdown=breakdown, intrinsic_inputs=self.intrinsic_inputs)
+        return StepRecord(  # positional, in the fields' order: half the cost of keywords, every env step
+            self.t,  # step
+            (position["x"], position["y"], position["z"]),  # position
+            a["rotation"]["y"],  # rotation
+            a["cameraHorizon"],  # horizon
+            last_success,  # last_action_success
+            bool(visible),  # target_visible
+            self.seen,  # target_seen
+            self.cell,  # cell
+            visits,  # cell_visits
+            self.cells_visited,  # cells_visited
+            self.grid.n_grid,  # n_grid
+            self.path_length,  # path_length
+            self.geodesic,  # geodesic_distance
+            reward,  # reward
+            breakdown,  # reward_breakdown
+            self.intrinsic_inputs)  # intrinsic_inputs
 
     def episode_start(self) -> EpisodeStart:
         """The episode in progress as it was set up at reset."""
         ep = self.episode
+        objects = self._start_objects
+        idx = self._target_indices(objects)
+        if any(objects[i]["objectType"] != ep.object_type for i in idx):
+            idx = [i for i, o in enumerate(objects) if o["objectType"] == ep.object_type]
         targets = tuple(TargetObject(o["objectId"], o["objectType"],
                                      (o["position"]["x"], o["position"]["y"], o["position"]["z"]))
-                        for o in self._start_objects if o["objectType"] == ep.object_type)
+                        for o in (objects[i] for i in idx))
         return EpisodeStart(episode=ep, difficulty=self.difficulty,
                             start_horizon=ep.initial_horizon if self.config.n_actions == 6 else 0.0,
                             noise_seed=self.noise_seed, grid=self.grid, targets=targets, config=self.config)

@@ -27,14 +27,18 @@ def _pickled_as_fields(cls):
 
 
 @_pickled_as_fields
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class TargetObject:
+    """An object of the goal type where it stood at reset. Read-only by convention, as are the
+    records below (a frozen dataclass sets each field through object.__setattr__: ~1k
+    instructions a field, several objects and records an episode)."""
+
     object_id: str
     object_type: str
     position: tuple[float, float, float]
 
 
-@dataclass(frozen=True)
+@dataclass
 class EpisodeStart:
     """The episode as the env set it up: what a recording needs to describe and re-simulate it."""
 
@@ -73,7 +77,7 @@ class StepRecord:
 
 
 @_pickled_as_fields
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class EpisodeEnd:
     """How an episode ended: the metrics of the task (spec section 6)."""
 

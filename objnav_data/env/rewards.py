@@ -32,6 +32,12 @@ from objnav_data.typed_config import check
 SCHEMES = ("baseline", "sparse", "explore-till-seen", "explore-till-seen-delta", "explore-till-seen-count",
            "count-decay", "rnd", "rnd-till-seen", "ngu-till-seen")
 BREAKDOWN_KEYS = ("slack", "success", "geodesic", "explore", "goal_seen", "intrinsic")
+_ZEROS = dict.fromkeys(BREAKDOWN_KEYS, 0.0)
+
+
+def zero_breakdown() -> dict[str, float]:
+    """A breakdown of nothing earned (a reset's), a new dict each time."""
+    return _ZEROS.copy()
 
 
 @dataclass(frozen=True)
@@ -121,7 +127,7 @@ def _explore_term(c: RewardConfig, r: RewardInputs) -> float:
 
 def env_reward(c: RewardConfig, r: RewardInputs) -> dict[str, float]:
     """The breakdown of the environment's part of the reward; `total(b)` sums it."""
-    b = dict.fromkeys(BREAKDOWN_KEYS, 0.0)
+    b = _ZEROS.copy()
     match c.scheme:
         case "baseline":
             b["slack"] = c.r_slack
