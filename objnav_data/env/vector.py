@@ -38,30 +38,45 @@ _NUMBERS = (bool, int, float)
 def batch_infos(infos: list[dict | None]) -> dict:
     """Per-env info dicts (None: no info for that env) as gymnasium's vector info: per key an
     array over envs (numbers as numbers, anything else as objects) and a `_key` mask. A key every
-    env has (most of them, every step) takes one pass over the envs; the type checks run in C."""
+    env has (most of them, every step) takes one pass over the envs; the type checks run in C.
+    Only the envs with an info are looked at: the final infos of a step are a few of N."""
     n = len(infos)
+    rows = [i for i, info in enumerate(infos) if info]
+    present = infos if len(rows) == n else [infos[i] for i in rows]
+    everyone = np.ones(n, bool)  # each key's mask its own copy (np.ones costs 3x a copy)
     out: dict = {}
-    for key in dict.fromkeys(chain.from_iterable(filter(None, infos))):  # every key, in first-seen order
+    for key in dict.fromkeys(chain.from_iterable(present)):  # every key, in first-seen order
         try:
-            values = [info[key] for info in infos]
-            mask, given = np.ones(n, bool), values
-        except (KeyError, TypeError):  # missing from some envs' infos, or an env without one
-            mask = np.array([bool(info) and key in info for info in infos])
-            values = [info.get(key) if info else None for info in infos]
-            given = [v for v, m in zip(values, mask) if m]
-        if all(map(isinstance, given, repeat(dict))):
-            out[key] = batch_infos([v if m else None for v, m in zip(values, mask)])
-        elif len(kinds := set(map(type, given))) == 1 and (kind := kinds.pop()) in _NUMBERS:
-            if len(given) == n:
-                out[key] = np.array(given, dtype=kind)
+            values, at = [info[key] for info in present], rows
+        except KeyError:  # missing from some envs' infos
+            at = [i for i in rows if key in infos[i]]
+            values = [infos[i][key] for i in at]
+        whole = len(at) == n
+        if whole:
+            mask = everyone.copy()
+        else:
+            mask = np.zeros(n, bool)
+            mask[at] = True
+        if all(map(isinstance, values, repeat(dict))):
+            out[key] = batch_infos(values if whole else _spread(n, at, values))
+        elif len(kinds := set(map(type, values))) == 1 and (kind := kinds.pop()) in _NUMBERS:
+            if whole:
+                out[key] = np.fromiter(values, dtype=kind, count=n)
             else:
-                arr = np.zeros(n, dtype=kind)
-                arr[mask] = given
-                out[key] = arr
+                out[key] = arr = np.zeros(n, dtype=kind)
+                arr[at] = values
         else:  # objects as they are (a tuple stays one element); None where an env has none
-            out[key] = np.fromiter(values, dtype=object, count=n)
+            out[key] = np.fromiter(values if whole else _spread(n, at, values), dtype=object, count=n)
         out[f"_{key}"] = mask
     return out
+
+
+def _spread(n: int, at: list[int], values: list) -> list:
+    """`values` at positions `at` of a list of n, None elsewhere."""
+    full = [None] * n
+    for i, v in zip(at, values):
+        full[i] = v
+    return full
 
 
 class BatchedVectorEnv(gym.vector.VectorEnv):
