@@ -3,6 +3,7 @@ does not move (`bench/env_speed.py` measures it in seconds: two runs a minute ap
 +89% on 2026-12-19).
 
 Run: .venv/bin/python bench/env_instructions.py [--steps 600] [--size 64] [--reward explore-till-seen-count]
+     [--vector-envs 32] [--vector-steps 40]
 
 Each side (the env, the raw controller; the loops of bench/env_speed.py, resets included: Stop
 with p 1/6) runs in its own Python under valgrind's callgrind, instrumented only around its timed
@@ -11,6 +12,11 @@ Prints instructions per step of each side and the env's overhead; two runs of on
 within 0.3%. Instructions are not seconds: the env's Python runs at a lower rate of instructions
 per cycle than the controller's numba kernels, so its overhead in time is larger. Needs valgrind,
 gcc and valgrind's headers (Debian: valgrind).
+
+Then the in-process vector env's own cost (`--vector-envs 0` skips it): N envs of the training
+default's kind (8 procedural scenes) take the same uniform random actions (Stop 1/6) once through
+`BatchedVectorEnv.step` and once stepped one by one (`vector.autoreset_step`), each from the same
+saved states; the difference per env step is what batching the observations and infos costs.
 """
 
 from __future__ import annotations
@@ -59,11 +65,43 @@ def child(side: str, steps: int, size: int, reward: str, helper: str) -> None:
     cg.objnav_cg_stop()
 
 
+def vector_child(side: str, n: int, steps: int, size: int, reward: str, helper: str) -> None:
+    """The vector env's steps, or the same envs' steps one by one, from the same saved states."""
+    from objnav_data.env import EnvConfig
+    from objnav_data.env.rewards import reward_config
+    from objnav_data.env.vector import autoreset_step, make_vector_env
+
+    cg = ctypes.CDLL(helper)
+    venv = make_vector_env(EnvConfig(width=size, height=size, procedural_scenes=8, reward=reward_config(reward)), n)
+    venv.reset(seed=list(range(n)))
+    rng = np.random.default_rng(0)
+    actions = [rng.integers(0, 6, n) for _ in range(steps)]
+
+    def batched() -> None:
+        for a in actions:
+            venv.step(a)
+
+    def one_by_one() -> None:
+        for a in actions:
+            for env, action in zip(venv.envs, a.tolist()):
+                autoreset_step(env, action)
+
+    run = batched if side == "vector" else one_by_one
+    saved = venv.get_attr("state")
+    for _ in range(2):  # every scene built and every path taken once, from these states
+        batched()
+        venv.set_attr("state", saved)
+    cg.objnav_cg_start()
+    run()
+    cg.objnav_cg_stop()
+
+
 def count(side: str, args, helper: Path, folder: Path) -> int:
     out = subprocess.run(["valgrind", "--tool=callgrind", "--instr-atstart=no",
                           f"--callgrind-out-file={folder}/callgrind.{side}.%p",
                           sys.executable, __file__, "--child", side, "--steps", str(args.steps),
-                          "--size", str(args.size), "--reward", args.reward, "--helper", str(helper)],
+                          "--size", str(args.size), "--reward", args.reward, "--helper", str(helper),
+                          "--vector-envs", str(args.vector_envs), "--vector-steps", str(args.vector_steps)],
                          capture_output=True, text=True)
     found = re.search(r"Collected : (\d+)", out.stderr)
     if out.returncode != 0 or not found:
@@ -76,9 +114,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--reward", default="explore-till-seen-count")
-    ap.add_argument("--child", choices=("env", "raw"))
+    ap.add_argument("--vector-envs", type=int, default=32)
+    ap.add_argument("--vector-steps", type=int, default=40)
+    ap.add_argument("--child", choices=("env", "raw", "vector", "one-by-one"))
     ap.add_argument("--helper")
     args = ap.parse_args()
+    if args.child in ("vector", "one-by-one"):
+        vector_child(args.child, args.vector_envs, args.vector_steps, args.size, args.reward, args.helper)
+        return
     if args.child:
         child(args.child, args.steps, args.size, args.reward, args.helper)
         return
@@ -87,10 +130,17 @@ def main() -> None:
         folder = Path(tmp)
         helper = build_helper(folder)
         n = {side: count(side, args, helper, folder) for side in ("raw", "env")}
-    per = {side: v / args.steps for side, v in n.items()}
-    print(f"{args.steps} steps at {args.size}x{args.size}, reward {args.reward}, resets included: raw controller "
-          f"{per['raw'] / 1e3:,.1f}k instructions a step, env {per['env'] / 1e3:,.1f}k; the env adds "
-          f"{(per['env'] - per['raw']) / 1e3:,.1f}k ({100 * (n['env'] / n['raw'] - 1):.1f}%)")
+        per = {side: v / args.steps for side, v in n.items()}
+        print(f"{args.steps} steps at {args.size}x{args.size}, reward {args.reward}, resets included: raw controller "
+              f"{per['raw'] / 1e3:,.1f}k instructions a step, env {per['env'] / 1e3:,.1f}k; the env adds "
+              f"{(per['env'] - per['raw']) / 1e3:,.1f}k ({100 * (n['env'] / n['raw'] - 1):.1f}%)", flush=True)
+        if args.vector_envs:
+            steps = args.vector_envs * args.vector_steps
+            v = {side: count(side, args, helper, folder) / steps for side in ("one-by-one", "vector")}
+            print(f"vector env, {args.vector_envs} envs x {args.vector_steps} steps (8 scenes, uniform random actions): "
+                  f"stepped one by one {v['one-by-one'] / 1e3:,.1f}k instructions an env step, batched "
+                  f"{v['vector'] / 1e3:,.1f}k; batching adds {(v['vector'] - v['one-by-one']) / 1e3:,.1f}k "
+                  f"({100 * (v['vector'] / v['one-by-one'] - 1):.1f}%)")
 
 
 if __name__ == "__main__":
