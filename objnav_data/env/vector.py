@@ -97,9 +97,6 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._obs = {k: np.zeros((self.num_envs,) + s.shape, s.dtype)
                      for k, s in self.single_observation_space.spaces.items()}
-        self._rewards = np.zeros(self.num_envs)
-        self._terminated = np.zeros(self.num_envs, bool)
-        self._truncated = np.zeros(self.num_envs, bool)
 
     def _put(self, i: int, obs: dict) -> None:
         for k, v in obs.items():
@@ -118,7 +115,7 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         return [env.reset(seed=s, options=options) for env, s in zip(self.envs, seeds)]
 
     def _step_all(self, actions) -> list[tuple]:
-        return [autoreset_step(env, actions[i]) for i, env in enumerate(self.envs)]
+        return [autoreset_step(env, a) for env, a in zip(self.envs, actions.tolist())]
 
     def step(self, actions):
         actions = np.asarray(actions)  # checked whole first: a bad one must not leave some envs stepped
@@ -127,22 +124,24 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
                 or (self.num_envs and not 0 <= actions.min() <= actions.max() < n_actions):
             raise ObjnavError(f"actions {actions.tolist()!r}: need one integer from 0 to {n_actions - 1} for each "
                               f"of the {self.num_envs} envs (shape ({self.num_envs},))")
-        infos, finals = [], []
-        final_obs = None
-        for i, (obs, r, term, trunc, info, final) in enumerate(self._step_all(actions)):
-            self._rewards[i], self._terminated[i], self._truncated[i] = r, term, trunc
-            if final is not None:
-                if final_obs is None:
-                    final_obs = np.empty(self.num_envs, dtype=object)
-                final_obs[i] = final[0]
-            finals.append(None if final is None else final[1])
-            self._put(i, obs)
-            infos.append(info)
-        out = batch_infos(infos)
-        if final_obs is not None:
-            out["final_obs"], out["_final_obs"] = final_obs, np.array([f is not None for f in finals])
+        results = self._step_all(actions)
+        n = self.num_envs
+        for k, batch in self._obs.items():  # (key by key: one dict lookup a key, not one an env)
+            for i, res in enumerate(results):
+                batch[i] = res[0][k]
+        rewards = np.fromiter([res[1] for res in results], dtype=np.float64, count=n)
+        terminated = np.fromiter([res[2] for res in results], dtype=bool, count=n)
+        truncated = np.fromiter([res[3] for res in results], dtype=bool, count=n)
+        out = batch_infos([res[4] for res in results])
+        ended = [i for i, res in enumerate(results) if res[5] is not None]
+        if ended:
+            final_obs = np.empty(n, dtype=object)
+            finals: list = [None] * n
+            for i in ended:
+                final_obs[i], finals[i] = results[i][5]
+            out["final_obs"], out["_final_obs"] = final_obs, terminated | truncated
             out["final_info"], out["_final_info"] = batch_infos(finals), out["_final_obs"]
-        return self._obs, self._rewards.copy(), self._terminated.copy(), self._truncated.copy(), out
+        return self._obs, rewards, terminated, truncated, out
 
     # exact save and restore: the attribute interface AsyncVectorEnv offers
     def get_attr(self, name: str) -> tuple:
