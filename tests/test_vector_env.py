@@ -93,6 +93,11 @@ def test_batch_infos_masks_and_types():
     assert mixed["p"].shape == (2,) and mixed["p"][1] == (4.0, 5.0, 6.0)  # a tuple is one object, not a row
     assert mixed["n"].dtype == object and mixed["n"].tolist() == [1, 2.0]  # an int and a float: as they are
     assert mixed["f"].dtype == bool and mixed["f"].tolist() == [True, False]
+    some = batch_infos([None, {"p": (1.0, 2.0, 3.0), "l": [1, 2], "b": True}, None, {"b": False}])  # a few envs
+    assert some["p"].shape == (4,) and some["p"][1] == (1.0, 2.0, 3.0) and some["p"][3] is None
+    assert some["l"][1] == [1, 2] and some["_l"].tolist() == [False, True, False, False]
+    assert some["b"].dtype == bool and some["b"].tolist() == [False, True, False, False]
+    assert some["_b"].tolist() == [False, True, False, True]
 
 
 def test_env_infos_give_back_the_infos_that_were_batched():
