@@ -251,8 +251,9 @@ class ObjectNavEnv(gym.Env):
         ep = self.episode
         objects = self._start_objects
         idx = self._target_indices(objects)
-        if any(objects[i]["objectType"] != ep.object_type for i in idx):
-            idx = [i for i, o in enumerate(objects) if o["objectType"] == ep.object_type]
+        if any(objects[i]["objectType"] != ep.object_type for i in idx):  # the list changed its order
+            self._target_idx = None
+            idx = self._target_indices(objects)
         targets = tuple(TargetObject(o["objectId"], o["objectType"],
                                      (o["position"]["x"], o["position"]["y"], o["position"]["z"]))
                         for o in (objects[i] for i in idx))

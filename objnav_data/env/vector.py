@@ -93,18 +93,18 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         self._obs = {k: np.zeros((self.num_envs,) + s.shape, s.dtype)
                      for k, s in self.single_observation_space.spaces.items()}
 
-    def _put(self, i: int, obs: dict) -> None:
-        for k, v in obs.items():
-            self._obs[k][i] = v
+    def _put(self, results: list[tuple]) -> None:
+        """Each env's observation (the first item of its result) into the batch, key by key."""
+        for k, batch in self._obs.items():
+            for i, res in enumerate(results):
+                batch[i] = res[0][k]
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         seeds = seed if isinstance(seed, (list, tuple)) else [None if seed is None else seed + i
                                                               for i in range(self.num_envs)]
-        infos = []
-        for i, (obs, info) in enumerate(self._reset_all(seeds, options)):
-            self._put(i, obs)
-            infos.append(info)
-        return self._obs, batch_infos(infos)
+        results = self._reset_all(seeds, options)
+        self._put(results)
+        return self._obs, batch_infos([info for _, info in results])
 
     def _reset_all(self, seeds: list, options: dict | None) -> list[tuple[dict, dict]]:
         return [env.reset(seed=s, options=options) for env, s in zip(self.envs, seeds)]
@@ -121,21 +121,19 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
                               f"of the {self.num_envs} envs (shape ({self.num_envs},))")
         results = self._step_all(actions)
         n = self.num_envs
-        for k, batch in self._obs.items():  # (key by key: one dict lookup a key, not one an env)
-            for i, res in enumerate(results):
-                batch[i] = res[0][k]
+        self._put(results)
         rewards = np.fromiter([res[1] for res in results], dtype=np.float64, count=n)
         terminated = np.fromiter([res[2] for res in results], dtype=bool, count=n)
         truncated = np.fromiter([res[3] for res in results], dtype=bool, count=n)
         out = batch_infos([res[4] for res in results])
-        ended = [i for i, res in enumerate(results) if res[5] is not None]
-        if ended:
+        ended = terminated | truncated  # where autoreset_step gave the ended episode's (obs, info)
+        if ended.any():
             final_obs = np.empty(n, dtype=object)
             finals: list = [None] * n
-            for i in ended:
+            for i in np.flatnonzero(ended).tolist():
                 final_obs[i], finals[i] = results[i][5]
-            out["final_obs"], out["_final_obs"] = final_obs, terminated | truncated
-            out["final_info"], out["_final_info"] = batch_infos(finals), out["_final_obs"]
+            out["final_obs"], out["_final_obs"] = final_obs, ended
+            out["final_info"], out["_final_info"] = batch_infos(finals), ended
         return self._obs, rewards, terminated, truncated, out
 
     # exact save and restore: the attribute interface AsyncVectorEnv offers
