@@ -352,6 +352,33 @@ def test_objectnav_expert_action_reaches_the_target():
         c.step("ObjectNavExpertAction")
 
 
+def test_a_resets_event_is_made_when_read_as_any_event_at_its_pose():
+    """A reset's Initialize event makes its metadata when first read (an env teleports at once):
+    read after later events, it is what an event at the reset's pose gives; and the expert right
+    after a reset, with that metadata unread, sees what is in view from there."""
+    # seeing far, so that some scene's start pose has a target in view
+    c = EmbeddedController("Procedural_Train1", agentType="deterministic", width=48, height=48, visibilityDistance=8.0)
+    in_view = 0
+    for scene in ("Procedural_Train1", "Procedural_Train2", "Procedural_Val1", "Procedural_Val2"):
+        init = c.reset(scene)
+        assert "metadata" not in vars(init)  # not made yet
+        now = c.step("Pass")  # Pass keeps the pose
+        c.step("RotateLeft")
+        m, want = init.metadata, now.metadata
+        assert m["lastAction"] == "Initialize" and want["lastAction"] == "Pass"
+        assert {**m, "lastAction": "Pass"} == want
+        assert np.array_equal(init.frame, now.frame)
+        visible = sorted({o["objectType"] for o in want["objects"] if o["visible"]} & set(TARGET_TYPES))
+        hidden = sorted(set(TARGET_TYPES) - {o["objectType"] for o in want["objects"] if o["visible"]})
+        in_view += bool(visible)
+        for target in visible[:1] + hidden[:1]:
+            c.reset(scene)
+            e = c.step("ObjectNavExpertAction", objectType=target)
+            assert (e.metadata["actionReturn"] is None) == (target in visible), (scene, target)
+    assert in_view  # some start sees a target: the expert's check above means something
+    c.stop()
+
+
 def test_randomize_materials_changes_the_looks_until_reset(ctrl):
     ctrl.reset()
     before = ctrl.step("Pass").frame.copy()

@@ -76,11 +76,22 @@ class Event:
     third_party_flows_frames = third_party_instance_masks = third_party_class_masks = ()
     third_party_semantic_segmentation_frames = third_party_instance_segmentation_frames = ()
 
-    def __init__(self, metadata: dict, frame: np.ndarray | None = None, depth_frame: np.ndarray | None = None,
-                 render=None) -> None:
-        self.metadata = metadata
+    def __init__(self, metadata: dict | None, frame: np.ndarray | None = None, depth_frame: np.ndarray | None = None,
+                 render=None, describe=None) -> None:
+        """`describe` (with `metadata` None): makes the metadata when it is first read, as a scene's
+        Initialize event, which a reset's teleport follows at once, mostly is not."""
+        if describe is None:
+            self.metadata = metadata
+        self._describe = describe
         self._frames = None if render is not None else (frame, depth_frame)
         self._render = render
+
+    def __getattr__(self, name: str):  # only for what the instance lacks: a described event's metadata
+        describe = self.__dict__.get("_describe")
+        if name != "metadata" or describe is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        self.metadata, self._describe = describe(), None
+        return self.metadata
 
     def _get(self) -> tuple:
         if self._frames is None:
@@ -291,9 +302,22 @@ class EmbeddedController:
         self.x, self.z, self.yaw, self.horizon = float(x), float(z), 0.0, 0.0
         self.y = AGENT_HEIGHT  # reported as a teleport gave it (AI2-THOR echoes the float it was sent)
         self._visible = np.zeros(len(s.objects), bool)
+        self._visible_stale = True  # the Initialize event's visibility is made only when it is read
         self._object_filter = None  # a scene starts unfiltered (and with its own materials: _load's renderer)
         self._expert = ExpertMemory()
-        return self._emit("Initialize", True, "", None)
+        # an env's reset teleports at once: this event's metadata would be ~90k of its ~920k instructions
+        cur, pose, view = self._cur, (self.x, self.y, self.z, self.yaw, self.horizon), self._view()
+        render = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
+
+        def describe() -> dict:
+            visible = _visible_at(cur, pose, view[3], np.zeros(len(s.objects), bool))
+            return _metadata(cur, pose, view, visible, "Initialize", True, "", None, "", None)
+        self.last_event = Event(None, render=lambda: self._frames_at(*render), describe=describe)
+        return self.last_event
+
+    def _view(self) -> tuple:
+        """(width, height, fov, visibility distance): what an event's metadata takes from the settings."""
+        return self.width, self.height, self.fov, self.visibility_distance
 
     def get_state(self) -> dict:
         """Scene, pose and noise generator: with `set_state`, a controller continues exactly."""
@@ -425,6 +449,10 @@ class EmbeddedController:
         targets = self._matching("type", target)
         if not targets:
             return False, f"ObjectNavExpertAction: no object of type {target!r} in the scene", None
+        if self._visible_stale:  # the last event was a reset's, its visibility not made yet
+            _visible_at(self._cur, (self.x, self.y, self.z, self.yaw, self.horizon), self.visibility_distance,
+                        self._visible)
+            self._visible_stale = False
         if self._visible[targets].any():
             return True, "", None
         name = expert_action(self, target, self.last_event.metadata, self._cur.static_objects, self._expert,
@@ -622,36 +650,12 @@ class EmbeddedController:
 
     # ----- observation -----
     def _emit(self, action: object, ok: bool, error: str, ret: object, code: str = "") -> Event:
-        cur = self._cur
-        s = cur.scene
-        pose = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
-        cur.visibility.visible(self.x, AGENT_HEIGHT, self.z, math.radians(self.yaw), math.radians(self.horizon),
-                               self.visibility_distance, self._visible)
-        d = _distances(cur.centres, self.x, AGENT_HEIGHT, self.z).tolist()
-        vis = self._visible.tolist()
-        objects = []  # each object's dict copied, its two fields set: 24 objects in 5.7 us, 8.3 with {**o, ...}
-        for o, v, dist in zip(cur.static_objects, vis, d):
-            o = o.copy()
-            o["visible"], o["distance"] = v, dist
-            objects.append(o)
-        if self._object_filter is not None:
-            objects = [o for o in objects if o["objectId"] in self._object_filter]
-        metadata = {
-            "agent": {"name": "agent", "position": _xyz(self.x, self.y, self.z),
-                      "rotation": _xyz(0.0, self.yaw, 0.0), "cameraHorizon": self.horizon, "isStanding": True},
-            "cameraPosition": _xyz(self.x, self.y, self.z),
-            "objects": objects,
-            "lastAction": action,
-            "lastActionSuccess": ok,
-            "errorMessage": error,
-            "errorCode": code,
-            "actionReturn": ret,
-            "sceneName": s.name,
-            "screenWidth": self.width,
-            "screenHeight": self.height,
-            "fov": self.fov,
-        }
-        self.last_event = Event(metadata, render=lambda: self._frames_at(*pose))
+        cur, pose = self._cur, (self.x, self.y, self.z, self.yaw, self.horizon)
+        _visible_at(cur, pose, self.visibility_distance, self._visible)
+        self._visible_stale = False
+        metadata = _metadata(cur, pose, self._view(), self._visible, action, ok, error, ret, code, self._object_filter)
+        render = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
+        self.last_event = Event(metadata, render=lambda: self._frames_at(*render))
         return self.last_event
 
     def _frames_at(self, renderer: Renderer, x: float, z: float, yaw: float, horizon: float) -> tuple:
@@ -665,6 +669,43 @@ class EmbeddedController:
                 depth.flags.writeable = False
             self._frame_renderer, self._frame_key, self._frame = renderer, key, (rgb, depth)
         return self._frame
+
+
+def _visible_at(cur: LoadedScene, pose: tuple, distance: float, out: np.ndarray) -> np.ndarray:
+    """Each object's visibility from the agent at `pose` (x, y, z, yaw, horizon), into `out`."""
+    x, _, z, yaw, horizon = pose
+    cur.visibility.visible(x, AGENT_HEIGHT, z, math.radians(yaw), math.radians(horizon), distance, out)
+    return out
+
+
+def _metadata(cur: LoadedScene, pose: tuple, view: tuple, visible: np.ndarray, action: object, ok: bool, error: str,
+              ret: object, code: str, object_filter: frozenset | None) -> dict:
+    """An event's metadata, as AI2-THOR names it: the agent at `pose` (x, y, z, yaw, horizon), the
+    objects with their visibility, the settings in `view` (`EmbeddedController._view`)."""
+    x, y, z, yaw, horizon = pose
+    d = _distances(cur.centres, x, AGENT_HEIGHT, z).tolist()
+    objects = []  # each object's dict copied, its two fields set: 24 objects in 5.7 us, 8.3 with {**o, ...}
+    for o, v, dist in zip(cur.static_objects, visible.tolist(), d):
+        o = o.copy()
+        o["visible"], o["distance"] = v, dist
+        objects.append(o)
+    if object_filter is not None:
+        objects = [o for o in objects if o["objectId"] in object_filter]
+    return {
+        "agent": {"name": "agent", "position": _xyz(x, y, z),
+                  "rotation": _xyz(0.0, yaw, 0.0), "cameraHorizon": horizon, "isStanding": True},
+        "cameraPosition": _xyz(x, y, z),
+        "objects": objects,
+        "lastAction": action,
+        "lastActionSuccess": ok,
+        "errorMessage": error,
+        "errorCode": code,
+        "actionReturn": ret,
+        "sceneName": cur.scene.name,
+        "screenWidth": view[0],
+        "screenHeight": view[1],
+        "fov": view[2],
+    }
 
 
 @numba.njit(cache=True)
