@@ -116,6 +116,22 @@ def test_episode_headers_and_maps_decode_whole_in_every_file(raw_recording):
     assert len(scenes) < len(rec)  # several episodes per scene: the shared parts were used again
 
 
+def test_a_files_first_chunk_holds_its_header_and_first_steps(raw_recording):
+    """A file's chunks are cut every `flush_every` (3) steps and at the end, and no chunk holds the
+    header alone (a chunk costs the writer ~50 us of Python; a header alone saves nothing from a kill)."""
+    from mcap.reader import make_reader
+
+    out, truth = raw_recording
+    for record_id, (frames, *_) in truth.items():
+        actions = len(frames) - 1
+        with open(out / "episodes" / f"{record_id}.mcap", "rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            summary = reader.get_summary()
+            first = {summary.channels[c].topic for c in summary.chunk_indexes[0].message_index_offsets}
+        assert len(summary.chunk_indexes) == (actions - 1) // 3 + 1
+        assert {"/objnav/episode", "/map/floor", "/camera/rgb", "/objnav/step"} <= first
+
+
 def test_round_trip_png_exact(tmp_path):
     truth = record_with_api(tmp_path / "png", 3, "png")
     for ep in Recording(tmp_path / "png").episodes():

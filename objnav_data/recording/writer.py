@@ -10,9 +10,9 @@ followed, the action, the policy's outputs and the reward it earned; the last st
 is the final observation, with action -1.
 
 Crash safety: a file is written as `episodes/.NAME.mcap.part` and renamed to `NAME.mcap` when
-the episode ends. Every `flush_every` steps the writer closes the current chunk and flushes it
-to the OS, so a killed process (even SIGKILL) loses at most the last `flush_every` steps of the
-episode in flight; the reader recovers the rest.
+the episode ends. Every `flush_every` steps the writer closes the current chunk (the first holds
+the episode's header too) and flushes it to the OS, so a killed process (even SIGKILL) loses at
+most the last `flush_every` steps of the episode in flight; the reader recovers the rest.
 """
 
 from __future__ import annotations
@@ -247,6 +247,7 @@ class EpisodeWriter:
         self._cells = self._shared.cells
         self.counts = np.zeros(len(self._cells), np.uint16)  # the env's visit counts, as its records give them
         self._counts_image = np.zeros(start.grid.shape, np.uint16)
+        self._counts_flat = self._counts_image.reshape(-1)  # a view: 5 us to fill, against 25 through `.flat`
         self.return_intrinsic = 0.0
         self._end = self._last = None
         now = time.time_ns()
@@ -312,10 +313,12 @@ class EpisodeWriter:
         self._put("/map/floor", shared.floor + st, t_ns)
         self._put("/map/floor_image", shared.floor_image + st, t_ns)
         self._put("/map/targets", poses.SerializeToString() + st, t_ns)
-        self._w.flush()  # the header is durable at once: a crash in the first steps leaves a readable file
+        # no chunk of its own: the header goes with the first steps' (a chunk's CRCs, index, compression and
+        # write are ~50 us of Python, a tenth of a short episode's); a kill before that chunk loses no more than
+        # the episode's first steps, which a header alone would not have saved
 
     def _write_visits(self, t_ns: int) -> None:
-        self._counts_image.flat[self._cells] = self.counts
+        self._counts_flat[self._cells] = self.counts
         counts, st = self._counts_image.tobytes(), stamp(t_ns)
         self._put("/map/visits", self._shared.visits + _tail(Grid, st, counts), t_ns)
         self._put("/map/visits_image", self._shared.visits_image + _tail(RawImage, st, counts), t_ns)
