@@ -3,7 +3,7 @@ does not move (`bench/env_speed.py` measures it in seconds: two runs a minute ap
 +89% on 2026-12-19).
 
 Run: .venv/bin/python bench/env_instructions.py [--steps 600] [--size 64] [--reward explore-till-seen-count]
-     [--vector-envs 32] [--vector-steps 40]
+     [--vector-envs 32] [--vector-steps 40] [--resets 200]
 
 Each side (the env, the raw controller; the loops of bench/env_speed.py, resets included: Stop
 with p 1/6) runs in its own Python under valgrind's callgrind, instrumented only around its timed
@@ -17,6 +17,10 @@ Then the in-process vector env's own cost (`--vector-envs 0` skips it): N envs o
 default's kind (8 procedural scenes) take the same uniform random actions (Stop 1/6) once through
 `BatchedVectorEnv.step` and once stepped one by one (`vector.autoreset_step`), each from the same
 saved states; the difference per env step is what batching the observations and infos costs.
+
+Then episode resets (`--resets 0` skips them): an env's reset to a random episode of 8 procedural
+scenes and a Stop, against the raw controller's share of that work (the scene opened when it
+changes, the start teleport and its frame).
 """
 
 from __future__ import annotations
@@ -96,12 +100,48 @@ def vector_child(side: str, n: int, steps: int, size: int, reward: str, helper: 
     cg.objnav_cg_stop()
 
 
+def reset_child(side: str, n: int, size: int, reward: str, helper: str) -> None:
+    """`n` resets to random episodes of 8 procedural scenes, each followed by Stop (the regime of a
+    policy that stops at once, as the CPU default's 1M-step run does from ~150k steps on): through
+    the env, or the raw controller's share of it (the scene opened when it changes, the start
+    teleport and its frame; a Stop asks the controller for nothing)."""
+    from objnav_data.env import make_env
+
+    cg = ctypes.CDLL(helper)
+    env = make_env(split="train", procedural_scenes=8, episodes_per_scene=24, width=size, height=size, reward=reward)
+    c = env.controller
+    picks = [env.episodes.episodes[int(k)] for k in np.random.default_rng(0).integers(0, len(env.episodes), n)]
+    index = {ep.id: k for k, ep in enumerate(env.episodes.episodes)}
+
+    def through_env() -> None:
+        for ep in picks:
+            env.reset(options={"episode_index": index[ep.id], "noise_seed": 0})
+            env.step(env.action_names.index("Stop"))
+
+    def raw() -> None:
+        for ep in picks:
+            if c.last_event.metadata["sceneName"] != ep.scene:
+                c.reset(ep.scene)
+            x, y, z = ep.initial_position
+            c.step(action="TeleportFull", position={"x": x, "y": y, "z": z},
+                   rotation={"x": 0.0, "y": ep.initial_orientation, "z": 0.0}, horizon=ep.initial_horizon,
+                   standing=True).frame
+
+    run = through_env if side == "env-reset" else raw
+    run()
+    run()
+    cg.objnav_cg_start()
+    run()
+    cg.objnav_cg_stop()
+
+
 def count(side: str, args, helper: Path, folder: Path) -> int:
     out = subprocess.run(["valgrind", "--tool=callgrind", "--instr-atstart=no",
                           f"--callgrind-out-file={folder}/callgrind.{side}.%p",
                           sys.executable, __file__, "--child", side, "--steps", str(args.steps),
                           "--size", str(args.size), "--reward", args.reward, "--helper", str(helper),
-                          "--vector-envs", str(args.vector_envs), "--vector-steps", str(args.vector_steps)],
+                          "--vector-envs", str(args.vector_envs), "--vector-steps", str(args.vector_steps),
+                          "--resets", str(args.resets)],
                          capture_output=True, text=True)
     found = re.search(r"Collected : (\d+)", out.stderr)
     if out.returncode != 0 or not found:
@@ -116,11 +156,15 @@ def main() -> None:
     ap.add_argument("--reward", default="explore-till-seen-count")
     ap.add_argument("--vector-envs", type=int, default=32)
     ap.add_argument("--vector-steps", type=int, default=40)
-    ap.add_argument("--child", choices=("env", "raw", "vector", "one-by-one"))
+    ap.add_argument("--resets", type=int, default=200, help="episode resets (each with a Stop) to count; 0: none")
+    ap.add_argument("--child", choices=("env", "raw", "vector", "one-by-one", "env-reset", "raw-reset"))
     ap.add_argument("--helper")
     args = ap.parse_args()
     if args.child in ("vector", "one-by-one"):
         vector_child(args.child, args.vector_envs, args.vector_steps, args.size, args.reward, args.helper)
+        return
+    if args.child in ("env-reset", "raw-reset"):
+        reset_child(args.child, args.resets, args.size, args.reward, args.helper)
         return
     if args.child:
         child(args.child, args.steps, args.size, args.reward, args.helper)
@@ -140,7 +184,13 @@ def main() -> None:
             print(f"vector env, {args.vector_envs} envs x {args.vector_steps} steps (8 scenes, uniform random actions): "
                   f"stepped one by one {v['one-by-one'] / 1e3:,.1f}k instructions an env step, batched "
                   f"{v['vector'] / 1e3:,.1f}k; batching adds {(v['vector'] - v['one-by-one']) / 1e3:,.1f}k "
-                  f"({100 * (v['vector'] / v['one-by-one'] - 1):.1f}%)")
+                  f"({100 * (v['vector'] / v['one-by-one'] - 1):.1f}%)", flush=True)
+        if args.resets:
+            r = {side: count(side, args, helper, folder) / args.resets for side in ("raw-reset", "env-reset")}
+            raw, env = r["raw-reset"], r["env-reset"]
+            print(f"{args.resets} resets to random episodes of 8 scenes, each with a Stop: raw controller "
+                  f"{raw / 1e3:,.1f}k instructions a reset, env {env / 1e3:,.1f}k; the env adds "
+                  f"{(env - raw) / 1e3:,.1f}k ({100 * (env / raw - 1):.1f}%)")
 
 
 if __name__ == "__main__":
