@@ -44,7 +44,11 @@ def live(cfg: TrainConfig) -> dict:
     med["rollout_other"] = med["time_collect_s"] - med["time_env_s"] - med["time_policy_s"]
     med["learn_forward"] = (med["time_learn_s"] - med["time_advantages_s"] - med["time_backward_s"]
                             - med["time_optimizer_s"])
-    med["loop_other"] = wall / len(rows) - med["time_collect_s"] - med["time_learn_s"]
+    gaps = np.diff(stamps[1:])  # each update's own wall time, from update 3 on
+    # what an update spends outside collecting and learning, update by update (a mean wall time less
+    # the medians of its parts could come out below zero)
+    med["loop_other"] = float(np.median([g - r["time_collect_s"] - r["time_learn_s"] for g, r in zip(gaps, rows)])) \
+        if len(gaps) == len(rows) else wall / len(rows) - med["time_collect_s"] - med["time_learn_s"]
     return {"end_to_end": n * len(rows) / wall, "first_update_s": stamps[0] - t0,
             "collect": n / med["time_collect_s"], "learner": n * cfg.ppo.epochs / med["time_learn_s"],
             "profile": {label: med[key] * per for label, key in PROFILE}, "result": result}
