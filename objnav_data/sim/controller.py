@@ -305,7 +305,8 @@ class EmbeddedController:
         self._visible_stale = True  # the Initialize event's visibility is made only when it is read
         self._object_filter = None  # a scene starts unfiltered (and with its own materials: _load's renderer)
         self._expert = ExpertMemory()
-        # an env's reset teleports at once: this event's metadata would be ~90k of its ~920k instructions
+        # an env's reset teleports at once: made at once, this event's metadata cost an env reset (8 scenes, 88%
+        # of resets opening another) 56k of its 917k instructions
         cur, pose, view = self._cur, (self.x, self.y, self.z, self.yaw, self.horizon), self._view()
         render = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
 
