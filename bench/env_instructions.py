@@ -8,10 +8,11 @@ Run: .venv/bin/python bench/env_instructions.py [--steps 600] [--size 64] [--rew
 Each side (the env, the raw controller; the loops of bench/env_speed.py, resets included: Stop
 with p 1/6) runs in its own Python under valgrind's callgrind, instrumented only around its timed
 loop (after two warm-up runs), by a helper built here with gcc from valgrind's `callgrind.h`.
-Prints instructions per step of each side and the env's overhead; two runs of one side agreed
-within 0.3%. Instructions are not seconds: the env's Python runs at a lower rate of instructions
-per cycle than the controller's numba kernels, so its overhead in time is larger. Needs valgrind,
-gcc and valgrind's headers (Debian: valgrind).
+Prints instructions per step of each side and the env's overhead. Each child runs with
+PYTHONHASHSEED=0: with hashes random, two runs of one side differed by up to 0.3% (~2k a step);
+with it fixed, three runs of the raw controller agreed within 0.1%. Instructions are not
+seconds: the env's Python runs at a lower rate of instructions per cycle than the controller's
+numba kernels, so its overhead in time is larger. Needs valgrind, gcc and valgrind's headers (Debian: valgrind).
 
 Then the in-process vector env's own cost (`--vector-envs 0` skips it): N envs of the training
 default's kind (8 procedural scenes) take the same uniform random actions (Stop 1/6) once through
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import os
 import re
 import shutil
 import subprocess
@@ -56,17 +58,21 @@ def build_helper(folder: Path) -> Path:
     return lib
 
 
-def child(side: str, steps: int, size: int, reward: str, helper: str) -> None:
-    """One side, under callgrind: warm up twice, then the instrumented loop."""
+def _instrumented(run, helper: str) -> None:
+    """`run` twice to warm up (every scene built, every kernel loaded, every cache warm), then once
+    counted."""
     cg = ctypes.CDLL(helper)
-    env = bench_env(size, reward)
-    run_env, run_raw = loops(env, steps, 1 / 6, np.random.default_rng(0))
-    run = run_env if side == "env" else run_raw
     run()
-    run()  # every scene built, every kernel loaded, every cache warm
+    run()
     cg.objnav_cg_start()
     run()
     cg.objnav_cg_stop()
+
+
+def child(side: str, steps: int, size: int, reward: str, helper: str) -> None:
+    """One side, under callgrind: bench/env_speed.py's loops with resets (Stop with p 1/6)."""
+    run_env, run_raw = loops(bench_env(size, reward), steps, 1 / 6, np.random.default_rng(0))
+    _instrumented(run_env if side == "env" else run_raw, helper)
 
 
 def vector_child(side: str, n: int, steps: int, size: int, reward: str, helper: str) -> None:
@@ -101,38 +107,14 @@ def vector_child(side: str, n: int, steps: int, size: int, reward: str, helper: 
 
 
 def reset_child(side: str, n: int, size: int, reward: str, helper: str) -> None:
-    """`n` resets to random episodes of 8 procedural scenes, each followed by Stop (the regime of a
-    policy that stops at once, as the CPU default's 1M-step run does from ~150k steps on): through
-    the env, or the raw controller's share of it (the scene opened when it changes, the start
-    teleport and its frame; a Stop asks the controller for nothing)."""
+    """`n` resets to random episodes of 8 procedural scenes, each ended by a Stop (the regime of a
+    policy that stops at once, as the CPU default's 1M-step run does from ~150k steps on): the same
+    loops, with every action a Stop, over the training default's scenes."""
     from objnav_data.env import make_env
 
-    cg = ctypes.CDLL(helper)
     env = make_env(split="train", procedural_scenes=8, episodes_per_scene=24, width=size, height=size, reward=reward)
-    c = env.controller
-    picks = [env.episodes.episodes[int(k)] for k in np.random.default_rng(0).integers(0, len(env.episodes), n)]
-    index = {ep.id: k for k, ep in enumerate(env.episodes.episodes)}
-
-    def through_env() -> None:
-        for ep in picks:
-            env.reset(options={"episode_index": index[ep.id], "noise_seed": 0})
-            env.step(env.action_names.index("Stop"))
-
-    def raw() -> None:
-        for ep in picks:
-            if c.last_event.metadata["sceneName"] != ep.scene:
-                c.reset(ep.scene)
-            x, y, z = ep.initial_position
-            c.step(action="TeleportFull", position={"x": x, "y": y, "z": z},
-                   rotation={"x": 0.0, "y": ep.initial_orientation, "z": 0.0}, horizon=ep.initial_horizon,
-                   standing=True).frame
-
-    run = through_env if side == "env-reset" else raw
-    run()
-    run()
-    cg.objnav_cg_start()
-    run()
-    cg.objnav_cg_stop()
+    run_env, run_raw = loops(env, n, 1.0, np.random.default_rng(0))
+    _instrumented(run_env if side == "env-reset" else run_raw, helper)
 
 
 def count(side: str, args, helper: Path, folder: Path) -> int:
@@ -142,7 +124,8 @@ def count(side: str, args, helper: Path, folder: Path) -> int:
                           "--size", str(args.size), "--reward", args.reward, "--helper", str(helper),
                           "--vector-envs", str(args.vector_envs), "--vector-steps", str(args.vector_steps),
                           "--resets", str(args.resets)],
-                         capture_output=True, text=True)
+                         capture_output=True, text=True,
+                         env={**os.environ, "PYTHONHASHSEED": "0"})  # every run's dict layouts: its counts
     found = re.search(r"Collected : (\d+)", out.stderr)
     if out.returncode != 0 or not found:
         sys.exit(f"env_instructions: the {side} side failed under valgrind:\n{out.stderr[-2000:]}")

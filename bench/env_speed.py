@@ -30,7 +30,7 @@ def loops(env, steps: int, stop_p: float, rng: np.random.Generator) -> tuple:
     and through its raw controller (every frame read); each returns its seconds."""
     controller = env.controller
     actions = [5 if rng.random() < stop_p else int(rng.integers(0, 5)) for _ in range(steps)]
-    episodes = [int(k) for k in rng.integers(0, len(env.episodes), steps)]
+    episodes = [int(k) for k in rng.integers(0, len(env.episodes), steps + 1)]  # a start each, at most
 
     def run_env() -> float:
         k = 0
