@@ -60,7 +60,7 @@ def build_helper(folder: Path) -> Path:
 
 def _instrumented(run, helper: str) -> None:
     """`run` twice to warm up (every scene built, every kernel loaded, every cache warm), then once
-    counted."""
+    counted (`run` starts from cold frame caches: bench/env_speed.py's loops)."""
     cg = ctypes.CDLL(helper)
     run()
     run()
@@ -101,6 +101,7 @@ def vector_child(side: str, n: int, steps: int, size: int, reward: str, helper: 
     for _ in range(2):  # every scene built and every path taken once, from these states
         batched()
         venv.set_attr("state", saved)
+    venv.envs[0].controller.clear_frame_cache()  # the scenes' renderers, shared by the envs: both sides draw alike
     cg.objnav_cg_start()
     run()
     cg.objnav_cg_stop()

@@ -27,13 +27,15 @@ def bench_env(size: int, reward: str):
 
 def loops(env, steps: int, stop_p: float, rng: np.random.Generator) -> tuple:
     """(run_env, run_raw): the same actions from the same starts and noise seeds through the env
-    and through its raw controller (every frame read); each returns its seconds."""
+    and through its raw controller (every frame read), each from cold frame caches (a run would
+    otherwise find every pose of the run before it cached); each returns its seconds."""
     controller = env.controller
     actions = [5 if rng.random() < stop_p else int(rng.integers(0, 5)) for _ in range(steps)]
     episodes = [int(k) for k in rng.integers(0, len(env.episodes), steps + 1)]  # a start each, at most
 
     def run_env() -> float:
         k = 0
+        controller.clear_frame_cache()  # both sides draw the same poses from cold caches: the same draws
         t0 = time.perf_counter()
         env.reset(options={"episode_index": episodes[0], "noise_seed": 0})
         for a in actions:
@@ -57,6 +59,7 @@ def loops(env, steps: int, stop_p: float, rng: np.random.Generator) -> tuple:
 
     def run_raw() -> float:
         k = 0
+        controller.clear_frame_cache()
         t0 = time.perf_counter()
         start(0)
         for a in actions:

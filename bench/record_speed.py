@@ -54,6 +54,8 @@ from machine import describe  # bench/, as on_demand
 
 
 def loop(env, n: int, policy: str, writer: RecordingWriter | None = None, seq0: int = 0) -> int:
+    """`n` episodes, each side alike: from cold frame caches, as every side replays the same poses."""
+    env.controller.clear_frame_cache()
     steps = 0
     for k in range(n):
         pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)

@@ -14,7 +14,6 @@ import numpy as np
 
 from objnav_data.sim import EmbeddedController
 from objnav_data.sim.scene import AGENT_HEIGHT
-from objnav_data.sim.visibility import visible_objects
 from machine import describe  # bench/, the script's directory
 
 ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "MoveAhead")
@@ -32,34 +31,36 @@ def main() -> None:
     rng = np.random.default_rng(0)
     actions = [ACTIONS[i] for i in rng.integers(0, len(ACTIONS), args.steps)]
     for a in actions[:200]:  # warm-up: compiled kernels, camera tables for every horizon
-        c.step(a)
+        c.step(a).frame  # frames are drawn when read
+    c.clear_frame_cache()  # the timed run's poses drawn anew, as a fresh process would (revisits within it cached)
+    renderer = c._cur.renderer
+    hits0, draws0 = renderer.hits, renderer.draws
     t0 = time.perf_counter()
     for a in actions:
-        c.step(a)
+        c.step(a).frame  # frames are drawn when read
     dt = time.perf_counter() - t0
+    hits, draws = renderer.hits - hits0, renderer.draws - draws0
     # where the time goes, on the same poses
     cur = c._cur
     poses = []
     for a in actions[:1000]:
-        c.step(a)
+        c.step(a).frame  # frames are drawn when read
         poses.append((c.x, c.z, c.yaw, c.horizon))
     t1 = time.perf_counter()
     for x, z, yaw, h in poses:
-        cur.renderer.render(x, z, AGENT_HEIGHT, yaw, h)
+        cur.renderer.draw(x, z, AGENT_HEIGHT, yaw, h)  # drawn afresh: these poses are in its cache
     t2 = time.perf_counter()
     out = np.zeros(len(cur.scene.objects), bool)
-    s = cur.scene
-    for x, z, yaw, h in poses:
-        visible_objects(x, AGENT_HEIGHT, z, math.radians(yaw), math.radians(h), c._tan_h, c._tan_v,
-                        c.visibility_distance, cur.points, cur.first, cur.centres, s.block_top, s.origin[0],
-                        s.origin[1], s.cell, s.primitives, out)
+    for x, z, yaw, h in poses:  # what every event computes for its metadata
+        cur.visibility.visible(x, AGENT_HEIGHT, z, math.radians(yaw), math.radians(h), c.visibility_distance, out)
     t3 = time.perf_counter()
     n = len(poses)
     step_ms = dt / args.steps * 1e3
     render_ms, vis_ms = (t2 - t1) / n * 1e3, (t3 - t2) / n * 1e3
     print(f"scene {args.scene}, {args.size}x{args.size} RGB{'+depth' if args.depth else ''}, "
           f"{args.steps} random actions, one process")
-    print(f"steps/s: {args.steps / dt:,.0f}  ({step_ms:.3f} ms/step; target >= 2,000 steps/s)")
+    print(f"steps/s: {args.steps / dt:,.0f}  ({step_ms:.3f} ms/step; target >= 2,000 steps/s); {draws:,} frames "
+          f"drawn, {hits:,} from the renderer's cache")
     moved = np.mean([a != b for a, b in zip(poses[1:], poses[:-1])])
     # the controller's own work (actions, collision checks, metadata): the same steps with a stub renderer
     frame = np.zeros((args.size, args.size, 3), np.uint8)
@@ -67,7 +68,7 @@ def main() -> None:
     cur.renderer.render = lambda *a: (frame, None)
     t4 = time.perf_counter()
     for a in actions:
-        c.step(a)
+        c.step(a).frame  # frames are drawn when read
     rest_ms = (time.perf_counter() - t4) / args.steps * 1e3 - vis_ms
     cur.renderer.render = real
     print(f"  render {render_ms:.3f} ms per frame, on the {moved:.0%} of steps that changed the pose (a failed "

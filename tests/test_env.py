@@ -21,6 +21,20 @@ def test_check_env_passes():
     assert env.observation_space["depth"].shape == (48, 48, 1)
 
 
+def test_observations_at_a_pose_seen_before_are_the_callers_own():
+    """The simulator hands a pose's frame out again (its renderer's cache, a failed action): the env's
+    observations are copies, so one kept by the caller is never another call's."""
+    env = make_env(**SMALL, agent_type="deterministic")
+    first, _ = env.reset(options={"episode_index": 3})
+    again, _ = env.reset(options={"episode_index": 3})  # the same start pose
+    assert np.array_equal(first["rgb"], again["rgb"]) and not np.shares_memory(first["rgb"], again["rgb"])
+    looks = [env.step(env.config.action_names.index("LookUp"))[0] for _ in range(4)]  # the last ones at the limit
+    a, b = looks[-1]["rgb"], looks[-2]["rgb"]
+    assert np.array_equal(a, b) and not np.shares_memory(a, b)
+    looks[-1]["rgb"][:] = 0  # the caller's to change
+    assert not np.array_equal(env.render(), looks[-1]["rgb"])
+
+
 def test_registered_ids_and_gym_make():
     import subprocess
     import sys

@@ -78,6 +78,8 @@ def test_challenge_config_initialize_keys_accepted():
     ({"agentMode": "default"}, "agentMode must be 'locobot'"),
     ({"agentType": "noisy"}, "agentType must be"),
     ({"renderDepthImage": "yes"}, "renderDepthImage must be True or False"),
+    ({"frame_cache_bytes": -1}, "frame_cache_bytes must be a whole number of bytes from 0"),
+    ({"frame_cache_bytes": 1.5}, "frame_cache_bytes must be a whole number of bytes from 0"),
 ])
 def test_bad_constructor_arguments(kwargs, match):
     with pytest.raises((SimulatorError, TypeError), match=match):
@@ -395,3 +397,58 @@ def test_randomize_materials_changes_the_looks_until_reset(ctrl):
     assert ctrl.step("TeleportFull", x=x, y=AGENT_HEIGHT, z=z, rotation=0, horizon=0,
                      force_action=True).metadata["lastActionSuccess"]
     ctrl.reset()
+
+
+def test_a_renderers_cached_frames_are_the_frames_it_draws_and_stay_within_its_budget():
+    from objnav_data.sim.procedural import generate_scene
+    from objnav_data.sim.render import Renderer
+
+    scene = generate_scene("Procedural_Val2")
+    x0, x1, z0, z1 = scene.bounds()
+    rng = np.random.default_rng(5)
+    poses = [(float(rng.uniform(x0, x1)), float(rng.uniform(z0, z1)), AGENT_HEIGHT,
+              float(rng.choice([0.0, 30.0, 275.5])), float(rng.choice([-30.0, 0.0, 30.0]))) for _ in range(12)]
+    frame_bytes = 32 * 40 * 3 + 32 * 40 * 4
+    cached = Renderer(scene, 40, 32, 60.0, True, cache_bytes=5 * frame_bytes)
+    fresh = Renderer(scene, 40, 32, 60.0, True, cache_bytes=0)
+    for k in rng.integers(0, len(poses), 60).tolist() + list(range(len(poses))):
+        rgb, depth = cached.render(*poses[k])
+        want_rgb, want_depth = fresh.draw(*poses[k])
+        assert np.array_equal(rgb, want_rgb) and np.array_equal(depth, want_depth)  # bit for bit, NaN-free depth
+        assert not rgb.flags.writeable and not depth.flags.writeable
+        assert cached.cached_frames <= 5
+    # the five poses drawn last are the ones kept, handed out as they are; the least recent goes first
+    assert cached.cached_frames == 5
+    kept = {k: cached.render(*poses[k]) for k in range(11, 6, -1)}  # hits used last to first: 11 now the least recent
+    assert all(cached.render(*poses[k]) is kept[k] for k in range(11, 6, -1))
+    cached.render(*poses[0])  # a miss: pose 11, the least recently used (not the first drawn, 7), makes room
+    assert cached.render(*poses[7]) is kept[7]
+    again = cached.render(*poses[11])
+    assert again is not kept[11] and np.array_equal(again[0], kept[11][0])  # drawn again, the same pixels
+    # a budget below one frame keeps the last frame alone (a failed action's frame is not drawn again)
+    tiny = Renderer(scene, 40, 32, 60.0, True, cache_bytes=0)
+    a = tiny.render(*poses[0])
+    assert tiny.render(*poses[0]) is a and tiny.cached_frames == 1
+    b = tiny.render(*poses[1])
+    assert tiny.cached_frames == 1 and tiny.render(*poses[1]) is b and tiny.render(*poses[0]) is not a
+
+
+def test_a_pose_seen_again_hands_out_its_frame_again_until_the_cache_is_cleared():
+    c = EmbeddedController("Procedural_Train1", agentType="deterministic", width=32, height=32)
+    none = EmbeddedController("Procedural_Train1", agentType="deterministic", width=32, height=32, frame_cache_bytes=0)
+    for ctrl in (c, none):
+        ctrl.step("Pass")
+    down = c.step("LookDown").frame
+    c.step("LookUp").frame
+    assert c.step("LookDown").frame is down  # the same pose: the cached frame, not drawn again
+    c.step("LookUp").frame
+    c.clear_frame_cache()
+    again = c.step("LookDown").frame
+    assert again is not down and np.array_equal(again, down)
+    down = none.step("LookDown").frame  # a cache of 0 bytes keeps the last frame only
+    assert none.step("Pass").frame is down
+    none.step("LookUp").frame
+    redrawn = none.step("LookDown").frame
+    assert redrawn is not down and np.array_equal(redrawn, down)
+    c.stop()
+    none.stop()

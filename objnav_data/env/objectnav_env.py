@@ -220,7 +220,9 @@ class ObjectNavEnv(gym.Env):
 
     # ----- observations and info -----
     def _obs(self) -> dict:
-        obs = {"rgb": self._event.frame, "goal": TARGET_INDEX[self.episode.object_type]}
+        """A fresh observation: the simulator's frames are read-only and shared (its renderer hands a
+        pose's frame out again), and gymnasium's contract gives the caller data of its own each call."""
+        obs = {"rgb": self._event.frame.copy(), "goal": TARGET_INDEX[self.episode.object_type]}
         if self.config.depth:
             obs["depth"] = np.minimum(self._event.depth_frame, MAX_DEPTH)[..., None].astype(np.float32, copy=False)
         return obs

@@ -151,11 +151,11 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
 
 def autoreset_step(env: ObjectNavEnv, action) -> tuple:
     """(obs, reward, terminated, truncated, info, final): one step, and where the episode ended,
-    the next one's reset (obs and info are then its) with `final` = (the last obs, copied, its info)."""
+    the next one's reset (obs and info are then its) with `final` = (the last obs, its info)."""
     obs, r, term, trunc, info = env.step(action)
     if not (term or trunc):
         return obs, r, term, trunc, info, None
-    final = ({k: np.array(v) for k, v in obs.items()}, info)
+    final = (obs, info)  # the env's observations are its caller's own
     obs, info = env.reset()
     return obs, r, term, trunc, info, final
 

@@ -26,7 +26,7 @@ from objnav_data.errors import ObjnavError
 from objnav_data.sim import planner
 from objnav_data.sim.expert import ExpertMemory, expert_action
 from objnav_data.sim.navigation import Navigation, build_navigation
-from objnav_data.sim.render import Renderer, horizontal_fov
+from objnav_data.sim.render import FRAME_CACHE_BYTES, Renderer, horizontal_fov
 from objnav_data.sim.scene import AGENT_HEIGHT, Scene
 from objnav_data.sim.visibility import SceneVisibility, scene_visibility
 
@@ -193,10 +193,17 @@ class EmbeddedController:
     """A deterministic, CPU-only ObjectNav simulator speaking AI2-THOR's controller API."""
 
     def __init__(self, scene: "str | Scene | None" = None, *, seed: int = 0, dataset_dir: str | Path | None = None,
-                 scene_cache: dict | None = None, **initialize: object) -> None:
+                 scene_cache: dict | None = None, frame_cache_bytes: int = FRAME_CACHE_BYTES,
+                 **initialize: object) -> None:
         """`scene_cache`: a dict shared by controllers of one process (and thread), so each scene is
-        built, and its goal and distance fields computed, once for all of them."""
+        built, and its goal and distance fields computed, once for all of them. `frame_cache_bytes`:
+        the frames each scene's renderer keeps for poses drawn again (`render.FRAME_CACHE_BYTES`;
+        0 keeps the last frame only), set by the controller that loads the scene first."""
         _check(isinstance(seed, int) and not isinstance(seed, bool), f"seed must be an int, got {seed!r}")
+        _check(isinstance(frame_cache_bytes, int) and not isinstance(frame_cache_bytes, bool)
+               and frame_cache_bytes >= 0, f"frame_cache_bytes must be a whole number of bytes from 0, "
+                                           f"got {frame_cache_bytes!r}")
+        self.frame_cache_bytes = frame_cache_bytes
         # what the caller passed, as AI2-THOR keeps it (clients write into it, e.g. the challenge's episode id)
         self.initialization_parameters: dict = {"scene": scene if isinstance(scene, str) else None, **initialize}
         self._configure(ControllerOptions(**self._options_from(initialize)))
@@ -207,7 +214,6 @@ class EmbeddedController:
         self._scenes: dict[tuple, LoadedScene] = {} if scene_cache is None else scene_cache
         self._visible = np.zeros(0, bool)
         self._object_filter: frozenset | None = None  # SetObjectFilter's ids: metadata lists only these
-        self._frame_renderer, self._frame_key, self._frame = None, None, (None, None)  # the last rendered pose
         self.last_event: Event | None = None
         self.reset(scene or DEFAULT_SCENE)
 
@@ -275,8 +281,9 @@ class EmbeddedController:
         centres = np.array([o.position for o in scene.objects], dtype=np.float64).reshape(-1, 3)
         static = [{"objectId": o.object_id, "objectType": o.object_type, "name": o.object_id.replace("|", "_"),
                    "position": _xyz(*o.position), "rotation": _xyz(0, 0, 0)} for o in scene.objects]
-        loaded = LoadedScene(scene, nav, Renderer(scene, self.width, self.height, self.fov, self.render_depth),
-                             scene_visibility(scene, centres, self._tan_h, self._tan_v), centres, static, {}, {})
+        renderer = Renderer(scene, self.width, self.height, self.fov, self.render_depth, self.frame_cache_bytes)
+        loaded = LoadedScene(scene, nav, renderer, scene_visibility(scene, centres, self._tan_h, self._tan_v), centres,
+                             static, {}, {})
         self._scenes[key] = loaded
         return loaded
 
@@ -469,7 +476,8 @@ class EmbeddedController:
         palette = np.concatenate([palette, palette * 0.9], axis=1)
         floors = self._materials.uniform(0.35, 0.8, size=s.floor_palette.shape).astype(np.float32)
         looks = replace(s, palette=palette, floor_palette=floors)
-        self._cur = replace(cur, renderer=Renderer(looks, self.width, self.height, self.fov, self.render_depth))
+        renderer = Renderer(looks, self.width, self.height, self.fov, self.render_depth, self.frame_cache_bytes)
+        self._cur = replace(cur, renderer=renderer)
         return True, "", None
 
     def _act_reachable(self, action: str, p: dict) -> tuple[bool, str, list]:
@@ -659,17 +667,17 @@ class EmbeddedController:
         self.last_event = Event(metadata, render=lambda: self._frames_at(*render))
         return self.last_event
 
+    def clear_frame_cache(self) -> None:
+        """Forget the frames the renderers of every scene loaded here keep (those of other controllers
+        sharing the scene cache too): what was drawn is drawn again. For measurements that replay the
+        same poses and must pay for drawing them each time."""
+        for loaded in {id(s.renderer): s.renderer for s in (*self._scenes.values(), self._cur)}.values():
+            loaded.clear_cache()
+
     def _frames_at(self, renderer: Renderer, x: float, z: float, yaw: float, horizon: float) -> tuple:
-        """(rgb, depth) at a pose, read-only as AI2-THOR's frames are, so an unchanged pose (a failed
-        action) hands out the same arrays again."""
-        key = (x, z, yaw, horizon)
-        if renderer is not self._frame_renderer or key != self._frame_key:  # RandomizeMaterials: new renderers
-            rgb, depth = renderer.render(x, z, AGENT_HEIGHT, yaw, horizon)
-            rgb.flags.writeable = False
-            if depth is not None:
-                depth.flags.writeable = False
-            self._frame_renderer, self._frame_key, self._frame = renderer, key, (rgb, depth)
-        return self._frame
+        """(rgb, depth) at a pose, read-only as AI2-THOR's frames are: a pose drawn before (a failed
+        action, an episode's start) hands out the same arrays again while the renderer caches them."""
+        return renderer.render(x, z, AGENT_HEIGHT, yaw, horizon)
 
 
 def _visible_at(cur: LoadedScene, pose: tuple, distance: float, out: np.ndarray) -> np.ndarray:

@@ -13,6 +13,8 @@ kernels are numba-compiled (`cache=True`, so a process pays compilation once per
 from __future__ import annotations
 
 import math
+import struct
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numba
@@ -24,6 +26,13 @@ from objnav_data.sim.scene import BOX, Scene
 MAX_EVENTS = 48
 TEX_PER_M = 40.0  # floor texture pixels per metre
 MAX_DIST = 40.0
+# Each renderer keeps its most recently drawn frames up to this many bytes (8 MB: ~680 frames at
+# 64x64 RGB, ~53 at 224x224), so a pose drawn again (an episode's start, a look up and back down,
+# the same start in another env of the process) is not drawn twice: with 32 envs on 8 scenes at
+# 64x64, 26-32% of draws for a random policy and 61-63% when half the actions are Stop, the regime
+# of a training run whose episodes are ~2 steps (`bench/frame_cache.py`).
+FRAME_CACHE_BYTES = 8 << 20
+_POSE = struct.Struct("5d")  # a pose's exact bits as the cache's key: -0.0 is not 0.0 there
 
 
 @dataclass(frozen=True)
@@ -253,9 +262,11 @@ def floor_texture(scene: Scene) -> tuple[np.ndarray, tuple[float, float]]:
 
 
 class Renderer:
-    """Renders one scene at one frame size; camera tables are cached per horizon."""
+    """Renders one scene at one frame size; camera tables are cached per horizon, and the frames of
+    the poses drawn last, up to `cache_bytes` (the last frame always), handed out read-only."""
 
-    def __init__(self, scene: Scene, width: int, height: int, vfov: float, depth: bool) -> None:
+    def __init__(self, scene: Scene, width: int, height: int, vfov: float, depth: bool,
+                 cache_bytes: int = FRAME_CACHE_BYTES) -> None:
         self.scene = scene
         self.width, self.height, self.vfov, self.depth = width, height, vfov, depth
         self._tables: dict[float, CameraTable] = {}
@@ -264,6 +275,10 @@ class Renderer:
         self._palette = np.ascontiguousarray(scene.palette, dtype=np.float64)
         self._k = 0
         self._plane_cache: dict = {}
+        self.cache_bytes = cache_bytes
+        self._frames: OrderedDict[bytes, tuple] = OrderedDict()  # pose -> (rgb, depth), least recent first
+        self._frames_bytes = 0
+        self.hits = self.draws = 0  # frames handed out from the cache, and drawn
 
     def table(self, horizon: float) -> CameraTable:
         key = round(float(horizon), 4)
@@ -299,7 +314,42 @@ class Renderer:
                   s.cell, s.ceiling, self._prims, self._palette, *self._ev, self._dir, self._t_wall)
 
     def render(self, x: float, z: float, cam_y: float, yaw_deg: float, horizon: float):
-        """(rgb uint8 HxWx3, depth float32 HxW metres or None)."""
+        """(rgb uint8 HxWx3, depth float32 HxW metres or None), read-only: the frames drawn at this
+        exact pose before while they are in the cache, else drawn now (and cached)."""
+        key = _POSE.pack(x, z, cam_y, yaw_deg, horizon)
+        frames = self._frames.get(key)
+        if frames is not None:
+            self._frames.move_to_end(key)
+            self.hits += 1
+            return frames
+        rgb, depth = frames = self.draw(x, z, cam_y, yaw_deg, horizon)
+        rgb.flags.writeable = False
+        size = rgb.nbytes
+        if depth is not None:
+            depth.flags.writeable = False
+            size += depth.nbytes
+        self._frames[key] = frames
+        self._frames_bytes += size
+        while self._frames_bytes > self.cache_bytes and len(self._frames) > 1:  # the last one always stays
+            old_rgb, old_depth = self._frames.popitem(last=False)[1]
+            self._frames_bytes -= old_rgb.nbytes + (old_depth.nbytes if old_depth is not None else 0)
+        return frames
+
+    def clear_cache(self) -> None:
+        self._frames.clear()
+        self._frames_bytes = 0
+
+    @property
+    def cached_frames(self) -> int:
+        return len(self._frames)
+
+    @property
+    def cached_bytes(self) -> int:
+        return self._frames_bytes
+
+    def draw(self, x: float, z: float, cam_y: float, yaw_deg: float, horizon: float):
+        """(rgb uint8 HxWx3, depth float32 HxW metres or None), freshly drawn (no cache)."""
+        self.draws += 1
         t = self.table(horizon)
         s = self.scene
         self._cast(x, z, yaw_deg, t)
