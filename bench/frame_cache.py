@@ -75,5 +75,6 @@ def main() -> None:
               f"{held / 2**20:.1f} MB held; rounds: "
               f"{', '.join(f'{a:,.0f}/{b:,.0f}' for a, b in zip(rates['cache'], rates['none']))}", flush=True)
 
+
 if __name__ == "__main__":
     main()
