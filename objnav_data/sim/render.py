@@ -26,13 +26,14 @@ from objnav_data.sim.scene import BOX, Scene
 MAX_EVENTS = 48
 TEX_PER_M = 40.0  # floor texture pixels per metre
 MAX_DIST = 40.0
-# Each renderer keeps its most recently drawn frames up to this many bytes (8 MB: ~680 frames at
-# 64x64 RGB, ~53 at 224x224), so a pose drawn again (an episode's start, a look up and back down,
-# the same start in another env of the process) is not drawn twice. `bench/frame_cache.py`, 32 envs
-# on 8 scenes at 64x64: 37% of frames from the cache and 1.23x the env steps/s for a random policy,
-# 66% and 1.53x when half the actions are Stop (a training run whose episodes are ~2 steps); a
-# budget of 1,024 frames a scene found all of those hits, one of 256 most of them.
-FRAME_CACHE_BYTES = 8 << 20
+# Each renderer keeps its most recently drawn frames up to this many bytes (4 MB: ~340 frames at
+# 64x64 RGB, ~27 at 224x224; 300 MB for a process on all 75 RoboTHOR scenes), so a pose drawn again
+# (an episode's start, a look up and back down, the same start in another env of the process) is
+# not drawn twice. `bench/frame_cache.py`, 32 envs on 8 scenes at 64x64: 35% of frames from the
+# cache and 1.21x the env steps/s for a random policy, 64% and 1.37x when half the actions are Stop
+# (a training run whose episodes are ~2 steps); 8 MB found 37% and 66%, 1,024 frames a scene all
+# the hits there are, 256 most of them.
+FRAME_CACHE_BYTES = 4 << 20
 _POSE = struct.Struct("5d")  # a pose's exact bits as the cache's key: -0.0 is not 0.0 there
 
 
