@@ -15,6 +15,7 @@ an invalid action, a missing or an invalid argument also sets `errorCode` (`Inva
 from __future__ import annotations
 
 import math
+from functools import partial
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from types import MappingProxyType
@@ -315,12 +316,11 @@ class EmbeddedController:
         # an env's reset teleports at once: made at once, this event's metadata cost an env reset (8 scenes, 88%
         # of resets opening another) 56k of its 917k instructions
         cur, pose, view = self._cur, (self.x, self.y, self.z, self.yaw, self.horizon), self._view()
-        render = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
 
         def describe() -> dict:
             visible = _visible_at(cur, pose, view[3], np.zeros(len(s.objects), bool))
             return _metadata(cur, pose, view, visible, "Initialize", True, "", None, "", None)
-        self.last_event = Event(None, render=lambda: self._frames_at(*render), describe=describe)
+        self.last_event = Event(None, render=self._draw_here(), describe=describe)
         return self.last_event
 
     def _view(self) -> tuple:
@@ -663,8 +663,7 @@ class EmbeddedController:
         _visible_at(cur, pose, self.visibility_distance, self._visible)
         self._visible_stale = False
         metadata = _metadata(cur, pose, self._view(), self._visible, action, ok, error, ret, code, self._object_filter)
-        render = (cur.renderer, self.x, self.z, self.yaw, self.horizon)
-        self.last_event = Event(metadata, render=lambda: self._frames_at(*render))
+        self.last_event = Event(metadata, render=self._draw_here())
         return self.last_event
 
     def clear_frame_cache(self) -> None:
@@ -674,10 +673,10 @@ class EmbeddedController:
         for loaded in {id(s.renderer): s.renderer for s in (*self._scenes.values(), self._cur)}.values():
             loaded.clear_cache()
 
-    def _frames_at(self, renderer: Renderer, x: float, z: float, yaw: float, horizon: float) -> tuple:
-        """(rgb, depth) at a pose, read-only as AI2-THOR's frames are: a pose drawn before (a failed
-        action, an episode's start) hands out the same arrays again while the renderer caches them."""
-        return renderer.render(x, z, AGENT_HEIGHT, yaw, horizon)
+    def _draw_here(self) -> partial:
+        """The (rgb, depth) of the current pose, to call when an event's frame is first read: read-only,
+        as AI2-THOR's frames are, and the same arrays again for a pose the renderer has cached."""
+        return partial(self._cur.renderer.render, self.x, self.z, AGENT_HEIGHT, self.yaw, self.horizon)
 
 
 def _visible_at(cur: LoadedScene, pose: tuple, distance: float, out: np.ndarray) -> np.ndarray:
