@@ -1,7 +1,8 @@
 """The `cnn` agent's cost by size: the learner's time per PPO minibatch and the rollout policy's per
 step, for choosing the CPU default (README, "Training throughput on CPUs").
 
-Each size: forward, backward and an Adam step over one minibatch of 512 samples as the CPU default
+Each size (in float32, and some in bfloat16: `model.precision`, the CPU default's where the CPU has
+it): forward, backward and an Adam step over one minibatch of 512 samples as the CPU default
 cuts them (16 sequences of 32 steps, episode starts inside, 64x64 frames), and a policy forward
 under `torch.inference_mode` for 32 envs, one step. Sizes interleaved over `--rounds` rounds,
 medians. What a size does to learning is not measured here: that takes training runs.
@@ -21,11 +22,13 @@ from machine import describe  # bench/, the script's directory
 
 SIZES = {  # name: ModelConfig fields
     "default (16,16,32 -> 32, GRU 128)": {},
+    "default in bfloat16": {"precision": "bfloat16"},
     "conv1 8 wide": {"cnn_widths": (8, 16, 32)},
     "GRU input 16x7x7": {"cnn_channels": 16},
     "conv1 8 wide, GRU input 16x7x7": {"cnn_widths": (8, 16, 32), "cnn_channels": 16},
     "8,8,16 -> 16": {"cnn_widths": (8, 8, 16), "cnn_channels": 16},
     "GRU 64": {"hidden": 64},
+    "8,8,16 -> 16 in bfloat16": {"cnn_widths": (8, 8, 16), "cnn_channels": 16, "precision": "bfloat16"},
 }
 
 
@@ -86,7 +89,7 @@ def main() -> None:
               f"policy {im:5.2f} ms ({im / base_i:4.2f}x)")
     # the CPU default's update: 4 epochs x 2 minibatches; a rollout: 32 policy steps
     lm, im = statistics.median(learn[next(iter(SIZES))]), statistics.median(infer[next(iter(SIZES))])
-    print(f"  default per 1,024 env steps: learner {8 * lm:.0f} ms, policy {32 * im:.0f} ms")
+    print(f"  default per 1,024 env steps: learner {8 * lm:.0f} ms, policy {32 * im:.0f} ms (float32)")
 
 
 if __name__ == "__main__":

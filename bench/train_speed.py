@@ -5,6 +5,7 @@ feed-forward) and sb3-contrib's RecurrentPPO (LSTM) on the same envs, rollout, m
 epochs as the yardsticks, in the same run; then replay PPO and BC on a recording of a live run.
 
 Run: .venv/bin/python bench/train_speed.py [--updates 30] [--envs 32] [--rollout 32] [--no-sb3] [--init CHECKPOINT]
+     [--precision auto|float32|bfloat16]
 SB3 and sb3-contrib are installed into the venv on demand (pip), for this bench only.
 Prints figures; asserts nothing.
 """
@@ -20,6 +21,7 @@ import numpy as np
 
 from objnav_data.env.rewards import reward_config
 from objnav_train.config import ReplayConfig, TrainConfig
+from objnav_train.models import resolve_precision
 from objnav_train.run import train
 
 from on_demand import have  # bench/, the script's directory
@@ -108,6 +110,8 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=32)
     ap.add_argument("--rollout", type=int, default=32)
     ap.add_argument("--no-sb3", action="store_true")
+    ap.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
+                    help="model.precision (the CPU default: auto, bfloat16 where the CPU has it natively)")
     ap.add_argument("--init", help="start from this checkpoint's weights (e.g. the 1M-step run's last, whose "
                     "episodes are ~2 steps: the regime most of a long run is in, resets in most env steps)")
     args = ap.parse_args()
@@ -116,9 +120,11 @@ def main() -> None:
         base = TrainConfig()
         cfg = replace(base, out=f"{tmp}/live", workers=args.envs, rollout=args.rollout,
                       steps=args.envs * args.rollout * args.updates, checkpoint_every=10**6, val_episodes=2,
-                      env=replace(base.env, reward=reward_config("explore-till-seen-count")), init=args.init)
+                      env=replace(base.env, reward=reward_config("explore-till-seen-count")), init=args.init,
+                      model=replace(base.model, precision=args.precision))
         r = live(cfg)
         print(f"objnav-train, CPU default (cnn {cfg.model.cnn_encoder} encoder, GRU {cfg.model.hidden}, "
+              f"{resolve_precision(cfg.model.precision)}, "
               f"{cfg.env.width}x{cfg.env.height}, {cfg.workers} envs {cfg.vector} x {cfg.rollout} steps, "
               f"{cfg.ppo.epochs} epochs x {cfg.ppo.num_minibatches} minibatches, {cfg.threads} threads):")
         print(f"  end to end {r['end_to_end']:,.0f} env steps/s; collection alone {r['collect']:,.0f} env steps/s; "

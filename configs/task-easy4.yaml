@@ -2,6 +2,7 @@
 # embedded simulator's procedural apartments, 4 actions (no look actions, horizon 0), easy episodes
 # only (the start's path shorter than the split's 20th percentile), 32 train scenes x 48 episodes,
 # validated on the 307 easy episodes of 32 val scenes. How it was chosen: README, "The study's task".
+# The study's runs trained in float32, before the CPU default took bf16 where the CPU has it.
 budget: cpu-1M
 steps: 1000000
 workers: 32
@@ -19,5 +20,5 @@ env:
   procedural_scenes: 32
   episodes_per_scene: 48
   reward: {scheme: explore-till-seen-count}
-model: {name: cnn, cnn_encoder: cpu, hidden: 128}
+model: {name: cnn, cnn_encoder: cpu, hidden: 128, precision: float32}
 ppo: {num_minibatches: 2, seq_len: 32, epochs: 4}

@@ -17,7 +17,7 @@ from objnav_data.recording.rollouts import refuse_existing
 from objnav_data.typed_config import Flag, OneLineParser, add_flags, flag_values, to_dict, with_settings
 
 from .checkpoint import load_agent
-from .config import TrainConfig, load_config
+from .config import TrainConfig, load_config, load_run_config, with_precision_resolved
 
 FLAGS = [
     Flag("--source", ("source",), "live or replay"),
@@ -85,8 +85,8 @@ def config_from_args(args) -> tuple[TrainConfig, bool]:
     saved = args.resume / "config.yaml"
     if not saved.is_file():
         raise ObjnavError(f"--resume {args.resume}: no config.yaml (not a training run directory?)")
-    cfg = with_settings(load_config(saved), [], [("out", str(args.resume), "--resume")])
-    asked = with_settings(load_config(args.config) if args.config else cfg, args.set, given)
+    cfg = with_settings(load_run_config(saved), [], [("out", str(args.resume), "--resume")])
+    asked = with_precision_resolved(with_settings(load_config(args.config) if args.config else cfg, args.set, given))
     changed = [f"{k} ({a!r} in the run, {b!r} given)" for k, (a, b) in _differences(to_dict(cfg), to_dict(asked))
                if k != "out"]
     if changed:

@@ -9,6 +9,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar
 
+import yaml
+
 from objnav_data.env import EnvConfig
 from objnav_data.env.config import SPLITS
 from objnav_data.env.vector import MODES as VECTOR_MODES
@@ -16,7 +18,7 @@ from objnav_data.recording.writer import WRITERS
 from objnav_data.ray_cluster import BACKENDS
 from objnav_data.typed_config import check, from_dict, load_yaml, save_yaml, to_dict
 
-from .models import ModelConfig, model_config
+from .models import ModelConfig, model_config, resolve_precision
 from .ppo import PPOConfig
 
 SOURCES = ("live", "replay")
@@ -67,7 +69,8 @@ class TrainConfig:
     init: str | None = None  # start from this checkpoint's (or run directory's) agent weights
     init_encoder: str | None = None  # take only the encoder's weights from this checkpoint (or run directory)
     env: EnvConfig = field(default_factory=lambda: EnvConfig(width=64, height=64))
-    model: ModelConfig = field(default_factory=model_config)
+    # the CPU default: the cnn in bf16 where the CPU has it (a config naming the cnn inherits this too)
+    model: ModelConfig = field(default_factory=lambda: model_config(precision="auto"))
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(num_minibatches=2, seq_len=32))  # CPU-sized
     replay: ReplayConfig = field(default_factory=ReplayConfig)
 
@@ -129,6 +132,23 @@ def config_from_dict(values: dict) -> TrainConfig:
 
 def load_config(path: str | Path) -> TrainConfig:
     return load_yaml(TrainConfig, path)
+
+
+def load_run_config(path: str | Path) -> TrainConfig:
+    """A run's saved config.yaml. One saved before `model.precision` existed names none, and its run
+    trained in float32, which the CPU default's auto would not give it back where bf16 is native."""
+    cfg = load_config(path)
+    saved = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(saved.get("model"), dict) or "precision" not in saved["model"]:
+        cfg = replace(cfg, model=replace(cfg.model, precision="float32"))
+    return cfg
+
+
+def with_precision_resolved(cfg: TrainConfig) -> TrainConfig:
+    """`cfg` with `model.precision` auto made float32 or bfloat16 for this CPU: what a run saves and runs."""
+    if cfg.model.precision != "auto":
+        return cfg
+    return replace(cfg, model=replace(cfg.model, precision=resolve_precision(cfg.model.precision)))
 
 
 def save_config(cfg: TrainConfig, path: str | Path) -> None:

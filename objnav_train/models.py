@@ -17,6 +17,7 @@ Value heads: one, or two (extrinsic, intrinsic) for the RND-style schemes.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,7 @@ from objnav_data.typed_config import check
 
 MODELS = ("rgb-resnet18", "rgbd-resnet18", "cnn")
 CNN_ENCODERS = ("cpu", "small")
+PRECISIONS = ("float32", "bfloat16", "auto")
 CNN_HIDDEN = 128  # the cnn's GRU width when not set: 4x cheaper to train than 512 on 2 cores
 N_GOALS = 12
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -49,6 +51,12 @@ class ModelConfig:
     encoder_weights: str = "imagenet"  # "imagenet" (local torch cache), a file path, or "random"
     initial_stop_prob: float = 0.0  # Stop's probability at initialisation (the last action); 0: uniform
     freeze_encoder: bool = False  # cnn: the encoder does not learn (the ResNet18 trunks never do)
+    # float32 | bfloat16 | auto: bfloat16 puts the encoder, the goal merge and (in the learner's sequences)
+    # the GRU's input projection under bf16 autocast (weights, optimizer, the GRU's recurrence, heads and
+    # losses stay float32; a one-step forward, the rollout's, runs the GRU fused in float32): on CPUs
+    # with native bf16 (AVX512-BF16, AMX) the cnn learns ~20% faster (README "Training throughput on CPUs");
+    # auto is bfloat16 where the CPU has it, else float32 (a run saves which it took)
+    precision: str = "float32"
 
     NAME_FIELD: ClassVar[str] = "name"
 
@@ -67,6 +75,8 @@ class ModelConfig:
         check(1 <= self.cnn_channels <= 1024, "cnn_channels", f"must be from 1 to 1024, got {self.cnn_channels!r}")
         check(0.0 <= self.initial_stop_prob < 1.0, "initial_stop_prob",
               f"must be in [0, 1), got {self.initial_stop_prob!r}")
+        check(self.precision in PRECISIONS, "precision",
+              f"must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
 
 
 def resnet18_trunk(weights: str) -> nn.Module:
@@ -101,6 +111,22 @@ def resnet18_trunk(weights: str) -> nn.Module:
 
 def _compressor() -> nn.Module:
     return nn.Sequential(nn.Conv2d(512, 128, 1), nn.ReLU(), nn.Conv2d(128, 32, 1), nn.ReLU())
+
+
+def native_bf16() -> bool:
+    """Whether torch's CPU kernels run bf16 natively here (AVX512-BF16 or AMX): elsewhere they emulate it,
+    slower than float32."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def resolve_precision(precision: str) -> str:
+    """`precision` with auto made float32 or bfloat16 for this CPU."""
+    if precision == "auto":
+        return "bfloat16" if native_bf16() else "float32"
+    return precision
 
 
 def model_config(name: str = "cnn", **given) -> ModelConfig:
@@ -149,6 +175,7 @@ class ObjectNavAgent(nn.Module):
     def __init__(self, cfg: ModelConfig, n_actions: int = 6, value_heads: int = 1) -> None:
         super().__init__()
         self.cfg, self.n_actions, self.value_heads = cfg, n_actions, value_heads
+        self.bf16 = resolve_precision(cfg.precision) == "bfloat16"
         self.goal = nn.Embedding(N_GOALS, cfg.goal_dim)
         if cfg.name == "cnn":
             self.encoder = CPUCNN(cfg.cnn_widths) if cfg.cnn_encoder == "cpu" else SmallCNN()
@@ -191,12 +218,18 @@ class ObjectNavAgent(nn.Module):
             x = (x - self.mean) / self.std
         return x
 
+    def _bf16(self, like: torch.Tensor):
+        """bf16 autocast on `like`'s device when `precision` is bfloat16, else a context that does nothing."""
+        return torch.autocast(like.device.type, dtype=torch.bfloat16) if self.bf16 else contextlib.nullcontext()
+
     def features(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
-        """The encoder's output (B, 512, 7, 7) for ResNet models, (B, cnn_widths[2], 7, 7) for the CNN."""
-        if self.cfg.name == "cnn":  # a frozen cnn builds no graph either: its parameters need no grad
-            return self.encoder(self._images(rgb))
-        with torch.no_grad():
-            return self.encoder(self._images(rgb))
+        """The encoder's output (B, 512, 7, 7) for ResNet models, (B, cnn_widths[2], 7, 7) for the CNN
+        (float32 whatever the precision: the RND predictor reads it too)."""
+        with self._bf16(rgb):
+            if self.cfg.name == "cnn":  # a frozen cnn builds no graph either: its parameters need no grad
+                return self.encoder(self._images(rgb)).float()
+            with torch.no_grad():
+                return self.encoder(self._images(rgb)).float()
 
     def depth_features(self, depth: torch.Tensor) -> torch.Tensor:
         """The frozen encoder's output (B, 512, 7, 7) for depth tiled to 3 channels (rgbd-resnet18)."""
@@ -204,8 +237,8 @@ class ObjectNavAgent(nn.Module):
         d = d.permute(0, 3, 1, 2) if d.dim() == 4 else d.unsqueeze(1)
         d = nn.functional.interpolate(d.expand(-1, 3, -1, -1) / 10.0, size=(224, 224), mode="bilinear",
                                       align_corners=False)
-        with torch.no_grad():
-            return self.encoder((d - self.mean) / self.std)
+        with torch.no_grad(), self._bf16(d):
+            return self.encoder((d - self.mean) / self.std).float()
 
     def embed(self, obs: dict, feats: torch.Tensor | None = None) -> torch.Tensor:
         """(B, C*49): the flattened C x 7 x 7 tensor the GRU reads (C = 32, or the cnn's `cnn_channels`).
@@ -217,14 +250,17 @@ class ObjectNavAgent(nn.Module):
             feats = obs["rgb_features"].float() if "rgb_features" in obs else self.features(obs["rgb"])
         b = feats.shape[0]
         goal = self.goal(obs["goal"].long()).view(b, -1, 1, 1).expand(-1, -1, 7, 7)
-        f = self.rgb_compress(feats)
+        with self._bf16(feats):
+            f = self.rgb_compress(feats).float()
         if self.cfg.name == "rgbd-resnet18":
             fd = obs["depth_features"].float() if "depth_features" in obs else self.depth_features(obs["depth"])
-            x = torch.cat([self.rgb_goal(torch.cat([f, goal], 1)),
-                           self.depth_goal(torch.cat([self.depth_compress(fd), goal], 1))], 1)
+            with self._bf16(fd):
+                x = torch.cat([self.rgb_goal(torch.cat([f, goal], 1)),
+                               self.depth_goal(torch.cat([self.depth_compress(fd), goal], 1))], 1)
         else:
             x = torch.cat([f, goal], 1)
-        return self.merge(x).flatten(1)
+        with self._bf16(x):
+            return self.merge(x).flatten(1).float()
 
     def forward(self, obs: dict, hidden: torch.Tensor, starts: torch.Tensor, feats: torch.Tensor | None = None):
         """obs tensors shaped (T, N, ...), starts (T, N) 1.0 where an episode begins; `feats`, the
@@ -237,7 +273,7 @@ class ObjectNavAgent(nn.Module):
         flat = {k: v.reshape(t * n, *v.shape[2:]) for k, v in obs.items()}
         x = self.embed(flat, feats).view(t, n, -1)
         hidden = hidden * (1.0 - starts[0]).view(1, n, 1)
-        if t == 1 or not bool(starts[1:].any()):
+        if t == 1 or (not self.bf16 and not bool(starts[1:].any())):  # bf16: sequences take the loop's projection
             h, hidden = self.gru(x, hidden)
         else:
             h, hidden = self._gru_masked(x, hidden, starts)
@@ -250,7 +286,8 @@ class ObjectNavAgent(nn.Module):
         separate sequences at GRU 128, 1.8x at 512, with 15% resets, and within 3e-7 of it)."""
         t, n, _ = x.shape
         g = self.gru
-        gi = torch.addmm(g.bias_ih_l0, x.reshape(t * n, -1), g.weight_ih_l0.t()).view(t, n, -1)
+        with self._bf16(x):
+            gi = torch.addmm(g.bias_ih_l0, x.reshape(t * n, -1), g.weight_ih_l0.t()).view(t, n, -1).float()
         keep = (1.0 - starts).unsqueeze(-1)
         keep[0] = 1.0  # the first step's reset was applied to the carried state already
         h = hidden[0]

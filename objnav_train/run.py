@@ -20,12 +20,12 @@ from objnav_data.errors import ObjnavError
 from objnav_data.typed_config import to_dict
 
 from . import checkpoint
-from .config import TrainConfig, save_config
+from .config import TrainConfig, save_config, with_precision_resolved
 from .evaluate import evaluate_agent
 from .learner import Learner
 from .live_sampler import LiveSampler
 from .metrics import RunLog, episode_means
-from .models import agent_meta, make_agent
+from .models import agent_meta, make_agent, native_bf16
 from .replay import replay_files
 from .replay_sampler import ReplaySampler, check_replay, replay_config
 from .rnd import RND, IntrinsicRewards
@@ -49,14 +49,19 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
     if cfg.source == "replay":  # the env fields (frame size, scenes...) come from the recordings
         data = replay_files(cfg.replay.recordings)
         cfg = replay_config(cfg, data, explicit)
+    cfg = with_precision_resolved(cfg)  # the run's config and checkpoints say which precision it took
     run = Path(cfg.out)
     torch.set_num_threads(cfg.threads)
     torch.use_deterministic_algorithms(True)
     agent = seeded_agent(cfg)
+    if cfg.model.precision == "bfloat16" and not native_bf16():
+        log("model.precision bfloat16: this CPU has no native bf16 (AVX512-BF16, AMX), so torch emulates it, "
+            "slower than float32 (--set model.precision=float32)")
     np_rng = np.random.default_rng(cfg.seed)
     rnd = RND(32 if cfg.model.name == "cnn" else 512) if cfg.env.reward.intrinsic else None
     learner = Learner(agent, cfg.ppo, rnd, np_rng)
     intrinsic = IntrinsicRewards(cfg.env.reward, rnd, cfg.workers, cfg.ppo.gamma_intrinsic) if rnd else None
+    resumed = None  # the checkpoint a resumed run continues from
     if not resume:  # --init files are checked before anything is written
         if cfg.init:
             checkpoint.init_from(agent, cfg.init)
@@ -64,6 +69,15 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
             checkpoint.init_from(agent, cfg.init_encoder, encoder_only=True)
         if data is not None:  # what cannot be replayed is refused before the run directory is made
             check_replay(cfg, data, agent)
+    else:  # likewise a checkpoint that cannot continue as configured, before its config.yaml is rewritten
+        latest = run / "checkpoints" / "latest.pt"
+        if not latest.exists():
+            raise ObjnavError(f"--resume {run}: no checkpoints/latest.pt to resume from")
+        resumed = checkpoint.load(latest, "--resume")
+        trained = resumed["model"]["config"].get("precision", "float32")
+        if trained != cfg.model.precision:
+            raise ObjnavError(f"--resume {run}: its checkpoint trained in {trained}, the config asks for "
+                              f"{cfg.model.precision}; resume with model.precision {trained}")
     log("config:\n" + yaml.safe_dump(to_dict(cfg), sort_keys=False))
     run.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run / "config.yaml")
@@ -80,10 +94,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
                 **(sampler_state or {})}
 
     def restore() -> dict:
-        latest = run / "checkpoints" / "latest.pt"
-        if not latest.exists():
-            raise ObjnavError(f"--resume {run}: no checkpoints/latest.pt to resume from")
-        st = checkpoint.load(latest, "--resume")
+        nonlocal resumed
+        st, resumed = resumed, None  # not held for the rest of the run
         agent.load_state_dict(st["agent"])
         learner.optimizer.load_state_dict(st["optimizer"])
         counters.update(update=st["update"], env_steps=st["env_steps"], best_val=st["best_val"])

@@ -18,7 +18,8 @@ episodes: the random recording was written anew; the expert's, deterministic, st
 (2026-12-17): its recording was written anew, and BC now trains on the expert's recording as the
 code up to 6332c37 made it, kept in `tests/data/rec_expert_v1` (decoded, it still gives rec_expert's
 old digest, a check that recordings of earlier code read the same), so BC's digests stayed. The first wave's
-agent and env processes are pinned below, so the CPU defaults can move without touching this.
+agent (in float32) and env processes are pinned below, so the CPU defaults can move without touching
+this (as they did on 2026-12-20 to bf16 where the CPU has it).
 
 A digest may have more than one known value: torch picks its kernels by CPU, and on an AMD EPYC
 with AVX2 only (torch's capability "AVX2") the same code, packages and seeds train other bits than
@@ -48,8 +49,8 @@ EXPECTED = json.loads((Path(__file__).parent / "data" / "behaviour_digests.json"
 FROZEN_EXPERT = Path(__file__).parent / "data" / "rec_expert_v1"
 RECORD = ["--episodes", "3", "--size", "32", "--num-scenes", "2", "--split", "val", "--seed", "3", "--max-steps", "60"]
 # the first wave's agent and env processes, which the digests were made with
-FIRST_WAVE = ["--set", "model.hidden=512", "--set", "model.cnn_encoder=small", "--set", "vector=processes",
-              "--set", "ppo.seq_len=0"]
+FIRST_WAVE = ["--set", "model.hidden=512", "--set", "model.cnn_encoder=small", "--set", "model.precision=float32",
+              "--set", "vector=processes", "--set", "ppo.seq_len=0"]
 LIVE = [*FIRST_WAVE, "--workers", "2", "--rollout", "16", "--size", "32", "--checkpoint-every", "1", "--val-episodes", "4",
         "--num-minibatches", "2", "--seed", "7", "--set", "env.procedural_scenes=1", "--set", "env.episodes_per_scene=12",
         "--set", "env.max_steps=40"]

@@ -1,6 +1,8 @@
 """Run and recording configuration: one typed tree (env with its reward, model, PPO, replay),
 YAML sections, flags derived from the fields, `--set KEY=VALUE`, and one-line errors."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import yaml
@@ -139,3 +141,45 @@ def test_yaml_reward_section_reaches_config_and_rewards_of_a_training_run(tmp_pa
     assert saved["env"]["reward"] == {**saved["env"]["reward"], "scheme": "explore-till-seen-count", "r_expl": 11.0}
     assert load_config(run / "config.yaml") == load_config(run / "config.yaml")
     assert _explore_matches(rec, 11.0) > 0
+
+
+def test_precision_auto_is_the_cpu_default_a_run_saves_what_it_took_and_old_runs_resume_in_float32(
+        tmp_path, monkeypatch):
+    """The CPU default's `model.precision: auto` is bfloat16 where the CPU runs it natively, else float32;
+    a run's config.yaml and checkpoints hold the one it took. A run saved before the key existed
+    resumes in float32, and a checkpoint never resumes in another precision than it trained in."""
+    import torch
+
+    from objnav_data.errors import ObjnavError
+    from objnav_train import models
+    from objnav_train.config import with_precision_resolved
+    from objnav_train.run import train
+
+    cpu = load_config("configs/cnn-cpu.yaml")
+    assert cpu.model == TrainConfig().model and cpu.ppo == TrainConfig().ppo and cpu.model.precision == "auto"
+    assert load_config("configs/task-easy4.yaml").model.precision == "float32"  # the study's runs
+    for native, took in ((True, "bfloat16"), (False, "float32")):
+        monkeypatch.setattr(models, "native_bf16", lambda native=native: native)
+        assert with_precision_resolved(TrainConfig()).model.precision == took
+        assert models.make_agent(TrainConfig().model).bf16 is (took == "bfloat16")
+    small = ["--workers", "2", "--rollout", "8", "--size", "32", "--checkpoint-every", "1", "--val-episodes", "1",
+             "--set", "env.procedural_scenes=1", "--set", "env.episodes_per_scene=12", "--set", "env.max_steps=20"]
+    run = tmp_path / "run"
+    assert train_main(["--out", str(run), "--steps", "32", *small]) == 0  # auto, on a CPU without native bf16
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    assert saved["model"]["precision"] == "float32"
+    ckpt = torch.load(run / "checkpoints" / "latest.pt", weights_only=False)
+    assert ckpt["model"]["config"]["precision"] == "float32"
+
+    monkeypatch.setattr(models, "native_bf16", lambda: True)  # where auto now means bfloat16
+    del saved["model"]["precision"]  # a run saved before the key existed
+    saved["steps"] = 48
+    (run / "config.yaml").write_text(yaml.safe_dump(saved))
+    assert train_main(["--resume", str(run)]) == 0  # in float32, as it trained
+    assert torch.load(run / "checkpoints" / "latest.pt", weights_only=False)["update"] == 3
+    assert yaml.safe_load((run / "config.yaml").read_text())["model"]["precision"] == "float32"  # said now
+    cfg = load_config(run / "config.yaml")
+    cfg = replace(cfg, steps=64, model=replace(cfg.model, precision="bfloat16"))
+    with pytest.raises(ObjnavError, match="trained in float32, the config asks for bfloat16"):
+        train(cfg, resume=True, log=lambda *_: None)
+    assert yaml.safe_load((run / "config.yaml").read_text())["model"]["precision"] == "float32"  # left as it was

@@ -140,3 +140,44 @@ def test_cnn_sizes_are_configurable_and_default_to_the_study_agent(tmp_path):
                       (["a", "b", "c"], "takes a list of 3 whole numbers")):
         with pytest.raises(ConfigError, match=says):
             from_dict(ModelConfig, {"name": "cnn", "cnn_widths": bad})
+
+
+def test_bfloat16_precision_runs_the_convolutions_and_the_grus_input_in_bf16_and_the_rest_in_float32():
+    """`precision: bfloat16`: the encoder, the goal merge and the GRU's input projection compute in bf16
+    (autocast) in sequences, the recurrence, heads, outputs and gradients stay float32; it gives what
+    float32 gives within bf16's rounding, acting step by step too."""
+    from objnav_train.models import agent_from_meta, agent_meta, model_config
+
+    torch.manual_seed(0)
+    exact = make_agent(model_config("cnn", encoder_weights="random"), value_heads=2)
+    low = make_agent(model_config("cnn", encoder_weights="random", precision="bfloat16"), value_heads=2)
+    low.load_state_dict(exact.state_dict())
+    dtypes = {}
+    for name, module in (("conv1", low.encoder.net[0]), ("merge", low.merge[0]), ("policy", low.policy)):
+        module.register_forward_hook(lambda m, i, out, name=name: dtypes.update({name: out.dtype}))
+    T, N = 8, 3
+    o = obs(T, N, 64)
+    starts = (torch.rand(T, N) < 0.3).float()
+    h0 = torch.randn(1, N, 128)
+    lg, v, h = low(o, h0, starts)
+    assert dtypes == {"conv1": torch.bfloat16, "merge": torch.bfloat16, "policy": torch.float32}
+    assert lg.dtype == v.dtype == h.dtype == torch.float32
+    lg32, v32, h32 = exact(o, h0, starts)
+    assert not torch.equal(lg, lg32) and torch.allclose(lg, lg32, atol=1e-3) and torch.allclose(h, h32, atol=0.05)
+    (lg.square().sum() + v.sum()).backward()
+    assert all(p.grad.dtype == torch.float32 for p in low.parameters() if p.grad is not None)
+    with torch.no_grad():
+        hs, steps = h0, []
+        for t in range(T):
+            lt, _, hs = low({k: x[t:t + 1] for k, x in o.items()}, hs * (1 - starts[t]).view(1, N, 1),
+                            torch.zeros(1, N))
+            steps.append(lt[0])
+    # acting (a step: the GRU's fused float32 input projection) and learning (sequences: its bf16 one) agree
+    # within bf16's rounding, as the two paths in float32 agree within float32's
+    assert torch.allclose(torch.stack(steps), lg.detach(), atol=1e-4)
+    meta = agent_meta(low)
+    assert agent_from_meta(meta).cfg.precision == "bfloat16"
+    del meta["config"]["precision"]  # a checkpoint from before the key: float32
+    assert agent_from_meta(meta).cfg.precision == "float32"
+    with pytest.raises(ObjnavError, match="precision"):
+        model_config("cnn", precision="float16")

@@ -124,14 +124,17 @@ def test_env_infos_give_back_the_infos_that_were_batched():
     assert mixed  # some steps held an end and a start, each in some envs' infos only
 
 
-def test_resume_on_the_in_process_path_is_exact(tmp_path):
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_resume_on_the_in_process_path_is_exact(tmp_path, precision):
     from objnav_train.config import TrainConfig
+    from objnav_train.models import model_config
     from objnav_train.ppo import PPOConfig
     from objnav_train.run import train
 
     env = EnvConfig(width=32, height=32, procedural_scenes=1, episodes_per_scene=12, max_steps=20)
     cfg = TrainConfig(out=str(tmp_path / "a"), workers=4, rollout=8, steps=4 * 8 * 4, checkpoint_every=1,
-                      val_episodes=1, env=env, ppo=PPOConfig(num_minibatches=2, seq_len=4))
+                      val_episodes=1, env=env, ppo=PPOConfig(num_minibatches=2, seq_len=4),
+                      model=model_config("cnn", precision=precision))
     assert cfg.vector == "in_process"
     quiet = dict(log=lambda *_: None)
     train(cfg, **quiet)
