@@ -15,13 +15,16 @@ def obs(t, n, size, depth=False):
     return o
 
 
-@pytest.mark.parametrize("name,size,depth", [("cnn", 64, False), ("rgb-resnet18", 224, False),
-                                             ("rgbd-resnet18", 224, True)])
-def test_output_shapes(name, size, depth):
+@pytest.mark.parametrize("name,size,depth,precision", [("cnn", 64, False, "float32"),
+                                                       ("rgb-resnet18", 224, False, "float32"),
+                                                       ("rgbd-resnet18", 224, True, "float32"),
+                                                       ("rgbd-resnet18", 224, True, "bfloat16")])
+def test_output_shapes(name, size, depth, precision):
     torch.manual_seed(0)
-    agent = make_agent(ModelConfig(name=name, encoder_weights="random"), value_heads=2)
+    agent = make_agent(ModelConfig(name=name, encoder_weights="random", precision=precision), value_heads=2)
     logits, values, h = agent(obs(2, 1, size, depth), agent.initial_hidden(1), torch.zeros(2, 1))
     assert logits.shape == (2, 1, 6) and values.shape == (2, 1, 2) and h.shape == (1, 1, 512)
+    assert logits.dtype == values.dtype == h.dtype == torch.float32
     if name != "cnn":
         assert agent.embed({k: v[0] for k, v in obs(2, 1, size, depth).items()}).shape == (1, 1568)
         assert all(not p.requires_grad for p in agent.encoder.parameters())  # the ResNet18 is frozen
