@@ -146,8 +146,6 @@ def load_run_config(path: str | Path) -> TrainConfig:
 
 def with_precision_resolved(cfg: TrainConfig) -> TrainConfig:
     """`cfg` with `model.precision` auto made float32 or bfloat16 for this CPU: what a run saves and runs."""
-    if cfg.model.precision != "auto":
-        return cfg
     return replace(cfg, model=replace(cfg.model, precision=resolve_precision(cfg.model.precision)))
 
 

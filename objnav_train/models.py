@@ -241,7 +241,8 @@ class ObjectNavAgent(nn.Module):
             return self.encoder((d - self.mean) / self.std).float()
 
     def embed(self, obs: dict, feats: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, C*49): the flattened C x 7 x 7 tensor the GRU reads (C = 32, or the cnn's `cnn_channels`).
+        """(B, C*49): the flattened C x 7 x 7 tensor the GRU reads (C = 32, or the cnn's `cnn_channels`;
+        in bf16 under `forward`'s autocast when `precision` is bfloat16).
 
         `obs` holds frames (`rgb`, `depth`) or the frozen encoder's stored outputs (`rgb_features`,
         `depth_features`, from `objnav-data features`), which skip the encoder.
@@ -250,17 +251,14 @@ class ObjectNavAgent(nn.Module):
             feats = obs["rgb_features"].float() if "rgb_features" in obs else self.features(obs["rgb"])
         b = feats.shape[0]
         goal = self.goal(obs["goal"].long()).view(b, -1, 1, 1).expand(-1, -1, 7, 7)
-        with self._bf16(feats):
-            f = self.rgb_compress(feats).float()
+        f = self.rgb_compress(feats)
         if self.cfg.name == "rgbd-resnet18":
             fd = obs["depth_features"].float() if "depth_features" in obs else self.depth_features(obs["depth"])
-            with self._bf16(fd):
-                x = torch.cat([self.rgb_goal(torch.cat([f, goal], 1)),
-                               self.depth_goal(torch.cat([self.depth_compress(fd), goal], 1))], 1)
+            x = torch.cat([self.rgb_goal(torch.cat([f, goal], 1)),
+                           self.depth_goal(torch.cat([self.depth_compress(fd), goal], 1))], 1)
         else:
             x = torch.cat([f, goal], 1)
-        with self._bf16(x):
-            return self.merge(x).flatten(1).float()
+        return self.merge(x).flatten(1)
 
     def forward(self, obs: dict, hidden: torch.Tensor, starts: torch.Tensor, feats: torch.Tensor | None = None):
         """obs tensors shaped (T, N, ...), starts (T, N) 1.0 where an episode begins; `feats`, the
@@ -271,10 +269,11 @@ class ObjectNavAgent(nn.Module):
         """
         t, n = starts.shape
         flat = {k: v.reshape(t * n, *v.shape[2:]) for k, v in obs.items()}
-        x = self.embed(flat, feats).view(t, n, -1)
+        with self._bf16(starts):  # one region: the 1x1 convs' bf16 outputs go on as they are
+            x = self.embed(flat, feats).view(t, n, -1)
         hidden = hidden * (1.0 - starts[0]).view(1, n, 1)
         if t == 1 or (not self.bf16 and not bool(starts[1:].any())):  # bf16: sequences take the loop's projection
-            h, hidden = self.gru(x, hidden)
+            h, hidden = self.gru(x.float(), hidden)
         else:
             h, hidden = self._gru_masked(x, hidden, starts)
         return self.policy(h), self.value(h), hidden
