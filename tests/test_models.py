@@ -184,3 +184,28 @@ def test_bfloat16_precision_runs_the_convolutions_and_the_grus_input_in_bf16_and
     assert agent_from_meta(meta).cfg.precision == "float32"
     with pytest.raises(ObjnavError, match="precision"):
         model_config("cnn", precision="float16")
+
+
+def test_bfloat16_frames_go_straight_to_bf16_with_the_bits_of_autocasts_cast_of_float32_frames():
+    """In bfloat16 the cnn converts uint8 frames to bf16 directly (one copy fewer): every pixel value
+    and the encoder's output and gradients are as casting the float32 frames under autocast gives."""
+    from objnav_train.models import model_config
+
+    v = torch.arange(256, dtype=torch.uint8)
+    assert torch.equal(v.to(torch.bfloat16).div_(255.0), v.float().div_(255.0).to(torch.bfloat16))
+    torch.manual_seed(0)
+    agent = make_agent(model_config("cnn", encoder_weights="random", precision="bfloat16"))
+    rgb = torch.randint(0, 256, (6, 64, 64, 3), dtype=torch.uint8)
+    assert agent._images(rgb).dtype == torch.bfloat16
+
+    def encoded(frames):
+        agent.zero_grad()
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            y = agent.encoder(frames).float()
+        (y * torch.linspace(-1, 1, y.numel()).view_as(y)).sum().backward()
+        return y.detach(), [p.grad.clone() for p in agent.encoder.parameters()]
+
+    y, grads = encoded(agent._images(rgb))
+    y_ref, grads_ref = encoded(rgb.float().div_(255.0).permute(0, 3, 1, 2))
+    assert torch.equal(y, y_ref) and all(torch.equal(a, b) for a, b in zip(grads, grads_ref))
+    assert torch.equal(agent.features(rgb), y)
