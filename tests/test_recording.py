@@ -282,6 +282,38 @@ def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys, writer
     assert code == (1 if parts else 0)  # an episode cut short is not complete until repaired
 
 
+@pytest.mark.parametrize("writer", ["inline", "thread", "process"])
+def test_an_interrupt_between_an_episodes_last_step_and_its_row_still_indexes_its_file(tmp_path, monkeypatch, writer):
+    """Ctrl-C after an episode's last step went to the writer but before its index row was taken
+    (the race a terminal's Ctrl-C can hit): the writer finishes that file, and the index lists it
+    with the others, so the index names exactly the whole files."""
+    import pyarrow.parquet as pq
+
+    from objnav_data.env import EnvConfig
+    from objnav_data.recording import rollouts
+
+    real = RecordingWriter.finished
+    calls = []
+
+    def finished(self, episode):
+        calls.append(episode.record_id)
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # the third episode's steps are all handed over; its row is never made
+        return real(self, episode)
+
+    monkeypatch.setattr(RecordingWriter, "finished", finished)
+    out = tmp_path / "r"
+    config = rollouts.RecordConfig(out=str(out), episodes=6, writer=writer,
+                                   env=EnvConfig(split="val", width=16, height=16, procedural_scenes=1))
+    with pytest.raises(rollouts.RecordingInterrupted) as info:
+        rollouts.record(config)
+    whole = sorted(p.stem for p in (out / "episodes").glob("*.mcap"))
+    assert whole == sorted(calls) and len(whole) == 3 and info.value.episodes == 3
+    assert sorted(pq.read_table(out / "index.parquet").column("record_id").to_pylist()) == whole
+    assert data_main(["verify", str(out)]) == 0
+
+
+
 @pytest.mark.parametrize("writer", ["inline", "thread"])
 def test_sigkill_mid_episode_then_repair(tmp_path, writer):
     """Killed mid-episode: every finished file complete, the cut one a prefix that repair ends. With

@@ -138,11 +138,29 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
         writer.drain()  # every file written, every row's bytes known
     except KeyboardInterrupt:
         writer.drain()  # the finished episodes' files written (the one in flight stays a .part)
+        rows += _whole_but_unlisted(config.out, jobs, rows)
         raise
     finally:
         writer.shutdown()
         env.close()
     return rows
+
+
+def _whole_but_unlisted(out, jobs: list[tuple[int, int]], rows: list[dict]) -> list[dict]:
+    """Index rows of this worker's episode files that are whole but have no row: an episode whose
+    last step was handed to the writer just before an interrupt, which `drain()` then finished."""
+    from objnav_data.recording.reader import index_row
+
+    listed = {r["record_id"] for r in rows}
+    mine = {seq for seq, _ in jobs}  # record ids are "{seq:06d}_{episode id}" here (no prefix)
+    out = Path(out)
+    return [index_row(path, out) for path in sorted((out / "episodes").glob("*.mcap"))
+            if path.stem not in listed and _seq_of(path.stem) in mine]
+
+
+def _seq_of(record_id: str) -> int | None:
+    head = record_id.split("_", 1)[0]
+    return int(head) if head.isdigit() else None
 
 
 def _pool_worker(args):
