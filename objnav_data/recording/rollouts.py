@@ -24,7 +24,7 @@ from objnav_data.env.policies import POLICIES
 from objnav_data.errors import ObjnavError
 from objnav_data.progress import ProgressLine
 from objnav_data.ray_cluster import BACKENDS
-from objnav_data.recording.episode_job import record_episode
+from objnav_data.recording.episode_job import finished_row, record_episode
 from objnav_data.recording.schema import write_index
 from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, WRITERS, RecorderOptions, RecordingWriter
 from objnav_data.typed_config import check, to_dict
@@ -129,6 +129,7 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
         queue.put(None)  # ready: progress rates count from here, not from scene generation
     writer = RecordingWriter(config.out, config.recorder_options(), index_every=0, lock_fd=lock_fd)
     rows = [] if rows is None else rows
+    seq = None
     try:
         for seq, k in jobs:
             row = record_episode(config, env, writer, seq, k)
@@ -138,29 +139,16 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
         writer.drain()  # every file written, every row's bytes known
     except KeyboardInterrupt:
         writer.drain()  # the finished episodes' files written (the one in flight stays a .part)
-        rows += _whole_but_unlisted(config.out, jobs, rows)
+        # ... and the one in flight too where its last step was handed over before its row was taken
+        if seq is not None and not (rows and rows[-1]["record_id"].startswith(f"{seq:06d}_")):
+            row = finished_row(Path(config.out), seq)
+            if row is not None:
+                rows.append(row)
         raise
     finally:
         writer.shutdown()
         env.close()
     return rows
-
-
-def _whole_but_unlisted(out, jobs: list[tuple[int, int]], rows: list[dict]) -> list[dict]:
-    """Index rows of this worker's episode files that are whole but have no row: an episode whose
-    last step was handed to the writer just before an interrupt, which `drain()` then finished."""
-    from objnav_data.recording.reader import index_row
-
-    listed = {r["record_id"] for r in rows}
-    mine = {seq for seq, _ in jobs}  # record ids are "{seq:06d}_{episode id}" here (no prefix)
-    out = Path(out)
-    return [index_row(path, out) for path in sorted((out / "episodes").glob("*.mcap"))
-            if path.stem not in listed and _seq_of(path.stem) in mine]
-
-
-def _seq_of(record_id: str) -> int | None:
-    head = record_id.split("_", 1)[0]
-    return int(head) if head.isdigit() else None
 
 
 def _pool_worker(args):
