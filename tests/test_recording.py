@@ -470,3 +470,39 @@ def test_recording_json_says_which_writer_auto_took(tmp_path):
     assert record_main(["--out", str(tmp_path / "r"), "--episodes", "2", "--size", "16", "--num-scenes", "1"]) == 0
     meta = json.loads((tmp_path / "r" / "recording.json").read_text())
     assert meta["config"]["writer"] == "auto" and meta["writer"] == "thread"
+
+
+@pytest.mark.parametrize("writer", ["inline", "thread", "process"])
+def test_end_in_flight_indexes_an_episode_stopped_between_its_last_step_and_its_row(tmp_path, writer):
+    """A training run stopped after an episode's last step went to the writer but before `finished()`
+    (a vector step's two halves): `end_in_flight` indexes its whole file as it is, beside an episode
+    cut mid-way (repaired, truncated) and one already indexed (not twice), so `verify` finds the
+    index current."""
+    import pyarrow.parquet as pq
+
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=4, width=16, height=16, order="sequential")
+    out = tmp_path / "r"
+    w = RecordingWriter(out, RecorderOptions(writer=writer), meta={"test": True})
+    policy = ExpertPolicy()
+    in_flight = []
+    for cut in (False, True, False):
+        obs, info = env.reset()
+        policy.reset()
+        ep = w.begin(info["episode_start"], obs, info["record"], policy="expert")
+        done = False
+        while not done:
+            a = policy(env)
+            obs, _, term, trunc, info = env.step(a)
+            done = ep.step(a, obs, info["record"], info.get("episode_end"))
+            if cut and info["record"].step == 2:
+                break
+        in_flight.append(ep)
+    w.finished(in_flight[2])  # ... and one whose row was taken, still listed in flight: indexed once
+    w.end_in_flight(in_flight)
+    w.close()
+    env.close()
+    rows = pq.read_table(out / "index.parquet").to_pylist()
+    assert sorted((r["record_id"], r["status"]) for r in rows) == [(in_flight[0].record_id, "complete"),
+                                                                    (in_flight[1].record_id, "truncated"),
+                                                                    (in_flight[2].record_id, "complete")]
+    assert data_main(["verify", str(out)]) == 0

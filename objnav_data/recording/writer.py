@@ -228,6 +228,8 @@ def channel_records(codec: str, depth: bool) -> tuple[tuple[bytes, ...], tuple[b
 class EpisodeWriter:
     """One episode's MCAP file; `step()` after every env step, done when it returns True."""
 
+    indexed = False  # its row taken by `RecordingWriter.finished` (as for the two kinds below)
+
     def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
                  policy: str, options: RecorderOptions, seed: int = 0, scene_headers: dict | None = None) -> None:
         """`scene_headers`: a dict the episodes of one recording share, for `_scene_parts`."""
@@ -418,6 +420,8 @@ class EpisodeWriter:
 class ProcessEpisode:
     """An `EpisodeWriter` made and driven in a `WriterProcess`, with the same methods."""
 
+    indexed = False
+
     def __init__(self, process: WriterProcess, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
                  policy: str, seed: int) -> None:
         self.record_id, self._process, self._start, self._policy = record_id, process, start, policy
@@ -565,6 +569,7 @@ class RecordingWriter:
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
         row = episode.index_row()
+        episode.indexed = True
         self.episodes += 1
         self._new.append(row)
         self._writing.append((episode, row))
@@ -590,8 +595,12 @@ class RecordingWriter:
             episode.abort()  # its steps so far in its .part file (each kind's abort waits for that)
         for episode in episodes:
             part = self.episodes_dir / part_file_name(episode.record_id)
+            final = self.episodes_dir / episode_file_name(episode.record_id)
             if part.exists():
                 final, _ = repair_file(part)
+                self._new.append(file_index_row(final, self.directory))
+            elif final.exists() and not episode.indexed:
+                # its last step was handed over, but the run stopped before `finished()` took its row
                 self._new.append(file_index_row(final, self.directory))
 
     def _index_written(self) -> None:
