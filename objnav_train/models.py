@@ -211,11 +211,11 @@ class ObjectNavAgent(nn.Module):
         return torch.zeros(1, n, self.cfg.hidden)
 
     def _images(self, rgb: torch.Tensor) -> torch.Tensor:
-        if self.bf16 and self.cfg.name == "cnn" and rgb.dtype == torch.uint8:
-            # straight to bf16, which holds 0..255 exactly and rounds v / 255 as float32's then bf16's
-            # (all 256 values checked: the bits autocast's cast of the float32 frames gives), one copy fewer
-            return rgb.to(torch.bfloat16).div_(255.0).permute(0, 3, 1, 2)
-        x = rgb.float().div_(255.0).permute(0, 3, 1, 2)  # channels-last; converted before the permute: 2x faster
+        # channels-last, converted before the permute (2x faster); the cnn in bf16 takes uint8 frames straight
+        # to bf16, a copy fewer: bf16 holds 0..255 exactly and rounds v / 255 as float32's then bf16's (all 256
+        # values checked: the bits autocast's cast of float32 frames gives)
+        direct = self.bf16 and self.cfg.name == "cnn" and rgb.dtype == torch.uint8
+        x = (rgb.to(torch.bfloat16) if direct else rgb.float()).div_(255.0).permute(0, 3, 1, 2)
         if self.cfg.name != "cnn":
             if x.shape[-2:] != (224, 224):
                 x = nn.functional.interpolate(x, size=(224, 224), mode="bilinear", align_corners=False)

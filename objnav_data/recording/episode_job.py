@@ -3,8 +3,6 @@ or a Ray actor, on any machine) runs, so a re-run writes the same file."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from objnav_data.env.policies import make_policy
@@ -28,17 +26,3 @@ def record_episode(config, env, writer: RecordingWriter, seq: int, k: int) -> di
         obs, reward, terminated, truncated, info = env.step(action)
         done = episode.step(action, obs, info["record"], info.get("episode_end"))
     return writer.finished(episode)
-
-
-def finished_row(out: Path, seq: int) -> dict | None:
-    """The index row of the recording's `seq`-th episode if its file is whole (renamed from .part)
-    though no row was taken for it: its worker was lost, or interrupted, after finishing it."""
-    from objnav_data.recording.reader import index_row
-
-    for path in sorted((out / "episodes").glob(f"{seq:06d}_*.mcap")):
-        try:
-            row = index_row(path, out)
-        except Exception:  # damaged: re-record it
-            return None
-        return row if row["status"] == "complete" else None
-    return None

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from objnav_data.env import EnvConfig, make_env
 from objnav_data.ray_cluster import actor_maker, connect, kill_actors, lost_worker_errors, node_of_current_worker
-from objnav_data.recording.episode_job import finished_row, record_episode
+from objnav_data.recording.episode_job import record_episode
 from objnav_data.recording.writer import RecordingWriter
 
 IN_FLIGHT = 2  # episodes queued per actor: the next one starts while the driver takes in the last
@@ -44,6 +44,19 @@ class RecordWorker:
     def close(self) -> None:
         self.writer.shutdown()
         self.env.close()
+
+
+def _finished_row(out: Path, seq: int) -> dict | None:
+    """The index row of an episode whose file a lost actor had finished (renamed from .part)."""
+    from objnav_data.recording.reader import index_row
+
+    for path in sorted((out / "episodes").glob(f"{seq:06d}_*.mcap")):
+        try:
+            row = index_row(path, out)
+        except Exception:  # damaged: re-record it
+            return None
+        return row if row["status"] == "complete" else None
+    return None
 
 
 def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progress, log) -> tuple[list[dict], dict]:
@@ -89,7 +102,7 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
         log(f"a record worker was lost ({type(exc).__name__}); {len(jobs)} episode(s) in flight re-run from "
             "their seeds on a new worker")
         for j in reversed(jobs):
-            found = finished_row(Path(config.out), j[0])
+            found = _finished_row(Path(config.out), j[0])
             if found is not None:
                 take(j[0], found, "lost_worker", 0.0)  # finished on a node since gone
             else:

@@ -24,7 +24,7 @@ from objnav_data.env.policies import POLICIES
 from objnav_data.errors import ObjnavError
 from objnav_data.progress import ProgressLine
 from objnav_data.ray_cluster import BACKENDS
-from objnav_data.recording.episode_job import finished_row, record_episode
+from objnav_data.recording.episode_job import record_episode
 from objnav_data.recording.schema import write_index
 from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, WRITERS, RecorderOptions, RecordingWriter
 from objnav_data.typed_config import check, to_dict
@@ -129,7 +129,6 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
         queue.put(None)  # ready: progress rates count from here, not from scene generation
     writer = RecordingWriter(config.out, config.recorder_options(), index_every=0, lock_fd=lock_fd)
     rows = [] if rows is None else rows
-    seq = None
     try:
         for seq, k in jobs:
             row = record_episode(config, env, writer, seq, k)
@@ -138,12 +137,8 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
                 queue.put((row["steps"], row["success"], row["spl"]))
         writer.drain()  # every file written, every row's bytes known
     except KeyboardInterrupt:
-        writer.drain()  # the finished episodes' files written (the one in flight stays a .part)
-        # ... and the one in flight too where its last step was handed over before its row was taken
-        if seq is not None and not (rows and rows[-1]["record_id"].startswith(f"{seq:06d}_")):
-            row = finished_row(Path(config.out), seq)
-            if row is not None:
-                rows.append(row)
+        writer.drain()  # the finished episodes' files written (the one in flight stays a .part, or is
+        rows += writer.whole_unfinished()  # whole where its last step was handed over before its row was taken)
         raise
     finally:
         writer.shutdown()

@@ -228,8 +228,6 @@ def channel_records(codec: str, depth: bool) -> tuple[tuple[bytes, ...], tuple[b
 class EpisodeWriter:
     """One episode's MCAP file; `step()` after every env step, done when it returns True."""
 
-    indexed = False  # its row taken by `RecordingWriter.finished` (as for the two kinds below)
-
     def __init__(self, directory: Path, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
                  policy: str, options: RecorderOptions, seed: int = 0, scene_headers: dict | None = None) -> None:
         """`scene_headers`: a dict the episodes of one recording share, for `_scene_parts`."""
@@ -420,8 +418,6 @@ class EpisodeWriter:
 class ProcessEpisode:
     """An `EpisodeWriter` made and driven in a `WriterProcess`, with the same methods."""
 
-    indexed = False
-
     def __init__(self, process: WriterProcess, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord,
                  policy: str, seed: int) -> None:
         self.record_id, self._process, self._start, self._policy = record_id, process, start, policy
@@ -522,6 +518,7 @@ class RecordingWriter:
         self._index = IndexFile(self.directory)
         self._indexed = 0  # episodes in the last periodic index
         self._writing: list[tuple[EpisodeWriter, dict]] = []  # finished, maybe not written yet
+        self._open: dict[str, object] = {}  # record id -> episode begun and not `finished()` yet
         self._thread: WriterThread | None = None  # started by the first episode that wants it
         self._process: WriterProcess | None = None  # likewise
         self._seq = 0
@@ -540,6 +537,11 @@ class RecordingWriter:
         self._seq = max(self._seq, seq) + 1
         record_id = f"{self.prefix}{seq:06d}_{start.episode.id}"
         _check_records(start, first)
+        episode = self._open[record_id] = self._episode(record_id, start, obs, first, policy, seed)
+        return episode
+
+    def _episode(self, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord, policy: str, seed: int):
+        """The episode's writer of the kind `options.writer` names."""
         if self.options.writer == "process":
             if self._process is None:
                 self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd)
@@ -569,7 +571,7 @@ class RecordingWriter:
     def finished(self, episode: EpisodeWriter) -> dict:
         """The episode's index row; its `bytes` are filled in once the file is written (`drain()`)."""
         row = episode.index_row()
-        episode.indexed = True
+        self._open.pop(row["record_id"], None)
         self.episodes += 1
         self._new.append(row)
         self._writing.append((episode, row))
@@ -595,13 +597,23 @@ class RecordingWriter:
             episode.abort()  # its steps so far in its .part file (each kind's abort waits for that)
         for episode in episodes:
             part = self.episodes_dir / part_file_name(episode.record_id)
-            final = self.episodes_dir / episode_file_name(episode.record_id)
             if part.exists():
                 final, _ = repair_file(part)
                 self._new.append(file_index_row(final, self.directory))
-            elif final.exists() and not episode.indexed:
-                # its last step was handed over, but the run stopped before `finished()` took its row
-                self._new.append(file_index_row(final, self.directory))
+                self._open.pop(episode.record_id, None)
+        self._new += self.whole_unfinished()
+
+    def whole_unfinished(self) -> list[dict]:
+        """Index rows of begun episodes whose files are whole though `finished()` took no row (a stop
+        between an episode's last step and its row); after `drain()`, when the writer has written
+        what it was handed. They count as finished from here."""
+        rows = []
+        for record_id in list(self._open):
+            final = self.episodes_dir / episode_file_name(record_id)
+            if final.exists():
+                rows.append(file_index_row(final, self.directory))
+                del self._open[record_id]
+        return rows
 
     def _index_written(self) -> None:
         """The index with every finished episode whose file is written by now (a writer process's

@@ -108,8 +108,6 @@ def owned_array(array: np.ndarray) -> np.ndarray:
 class BackgroundEpisode:
     """An `EpisodeWriter` made and driven on a `WriterThread`, with the same methods."""
 
-    indexed = False  # its row taken by `RecordingWriter.finished`
-
     def __init__(self, thread: WriterThread, record_id: str, make: Callable[[], object],
                  row: Callable[[object, object], dict]) -> None:
         self.record_id = record_id
