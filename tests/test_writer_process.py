@@ -181,6 +181,44 @@ def test_sigkill_of_the_recorder_keeps_every_finished_episode(tmp_path, size):
     assert Recording(out).index.num_rows >= len(complete)
 
 
+def test_close_returns_once_the_child_has_closed_every_file(tmp_path):
+    """The recorder's close waits for the child's word that its files are closed, not for its exit
+    (an interpreter's teardown): by then the finished episodes are whole and indexed, the one in
+    flight is a `.part` file with the steps the inline writer leaves, and the recording is free for
+    another writer; the child still ends, and is reaped."""
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=4, width=SIZE, height=SIZE, max_steps=4)
+    procs = {}
+    for writer in ("inline", "process"):
+        w = RecordingWriter(tmp_path / writer, RecorderOptions(writer=writer, flush_every=1), meta={"test": True})
+        for k in range(3):
+            obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+            ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=k)
+            for _ in range(4 if k < 2 else 2):  # the last episode cut after two steps
+                obs, _, term, trunc, info = env.step(1)
+                ep.step(1, obs, info["record"], info.get("episode_end"))
+            if k < 2:
+                w.finished(ep)
+        if writer == "inline":
+            ep.abort()  # what the process writer's close does with an episode in flight
+        else:
+            procs[writer] = w._process._proc
+        w.close()
+    episodes = tmp_path / "process" / "episodes"
+    whole, parts = sorted(episodes.glob("*.mcap")), sorted(episodes.glob(".*.part"))
+    assert len(whole) == 2 and all(not read_episode(p, frames=False).truncated for p in whole)
+    inline_part = next((tmp_path / "inline" / "episodes").glob(".*.part"))
+    assert len(parts) == 1 and len(read_episode(parts[0], frames=False).steps["step"]) == 2
+    ours, theirs = read_episode(parts[0]), read_episode(inline_part)
+    assert np.array_equal(ours.frames, theirs.frames) and ours.metadata == theirs.metadata
+    assert all(np.array_equal(ours.steps[k], theirs.steps[k]) for k in theirs.steps if k != "log_time_ns")
+    index = Recording(tmp_path / "process").index
+    assert index.num_rows == Recording(tmp_path / "inline").index.num_rows >= 2
+    assert writer_of(tmp_path / "process") is None
+    RecordingWriter(tmp_path / "process", RecorderOptions(writer="process"), meta={"test": True}).release()
+    assert procs["process"].wait(timeout=30) == 0
+    env.close()
+
+
 def test_the_child_runs_from_a_script_without_a_main_guard(tmp_path):
     """The child is a fresh interpreter on its own module: a caller's unguarded script is not
     imported again (as multiprocessing's spawn would)."""

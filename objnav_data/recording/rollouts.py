@@ -135,7 +135,7 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
             rows.append(row)
             if queue is not None:
                 queue.put((row["steps"], row["success"], row["spl"]))
-        writer.drain()  # every file written, every row's bytes known
+        writer.drain(last=True)  # every file written, every row's bytes known
     except KeyboardInterrupt:
         writer.drain()  # the finished episodes' files written (the one in flight stays a .part, or is
         rows += writer.whole_unfinished()  # whole where its last step was handed over before its row was taken)

@@ -638,11 +638,13 @@ class RecordingWriter:
         """Bytes of the episode files written so far."""
         return self._index.bytes + sum(r["bytes"] or 0 for r in self._new)
 
-    def drain(self) -> None:
-        """Until every finished episode is written (its file renamed, its row's bytes known)."""
+    def drain(self, last: bool = False) -> None:
+        """Until every finished episode is written (its file renamed, its row's bytes known).
+        `last`: nothing more will be handed over, so a writer process ends in the same round trip
+        (the episodes in flight left as `.part` files)."""
         if self._thread is not None or self._process is not None:
             try:
-                (self._thread or self._process).join()
+                self._process.end() if last and self._process is not None else (self._thread or self._process).join()
             except OSError as exc:
                 raise ObjnavError(f"{self.episodes_dir}: an episode file cannot be written ({exc.strerror or exc}); "
                                   "the finished episodes are kept (free space, then objnav-data repair)") from None
@@ -651,7 +653,7 @@ class RecordingWriter:
 
     def close(self) -> Path:
         try:
-            self.drain()
+            self.drain(last=True)
             return self._index_new()
         finally:
             self.shutdown()

@@ -105,6 +105,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader) -> None:
             say(("written", written))
     for w in writers.values():  # episodes in flight stay as readable .part files
         w.abort()
+    say(("closed", None))  # the parent returns from its close on this, not on the exit
     replies.close()
 
 
