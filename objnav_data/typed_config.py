@@ -262,6 +262,11 @@ def with_settings(cfg, settings: list[str], given: list[tuple[str, object, str]]
 
 def load_yaml(cls, path: str | Path):
     """A config from a YAML file: one line for a missing file, bad YAML, or a bad value."""
+    return config_of(cls, read_yaml(path), path)
+
+
+def read_yaml(path: str | Path) -> dict:
+    """A config file's mapping, as written (no defaults): one line for a missing file or bad YAML."""
     path = Path(path)
     if not path.is_file():
         raise ObjnavError(f"{path}: no such config file")
@@ -275,6 +280,11 @@ def load_yaml(cls, path: str | Path):
         data = {}
     if not isinstance(data, dict):
         raise ObjnavError(f"{path}: a config is a YAML mapping of keys to values")
+    return data
+
+
+def config_of(cls, data: dict, path: str | Path):
+    """`from_dict`, its errors naming the file `data` came from."""
     try:
         return from_dict(cls, data)
     except ConfigError as exc:

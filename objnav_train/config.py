@@ -9,16 +9,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar
 
-import yaml
-
 from objnav_data.env import EnvConfig
 from objnav_data.env.config import SPLITS
 from objnav_data.env.vector import MODES as VECTOR_MODES
 from objnav_data.recording.writer import WRITERS
 from objnav_data.ray_cluster import BACKENDS
-from objnav_data.typed_config import check, from_dict, load_yaml, save_yaml, to_dict
+from objnav_data.typed_config import check, config_of, from_dict, load_yaml, read_yaml, save_yaml, to_dict
 
-from .models import ModelConfig, model_config, resolve_precision
+from .models import UNNAMED_PRECISION, ModelConfig, model_config, resolve_precision
 from .ppo import PPOConfig
 
 SOURCES = ("live", "replay")
@@ -137,10 +135,10 @@ def load_config(path: str | Path) -> TrainConfig:
 def load_run_config(path: str | Path) -> TrainConfig:
     """A run's saved config.yaml. One saved before `model.precision` existed names none, and its run
     trained in float32, which the CPU default's auto would not give it back where bf16 is native."""
-    cfg = load_config(path)
-    saved = yaml.safe_load(Path(path).read_text()) or {}
+    saved = read_yaml(path)
+    cfg = config_of(TrainConfig, saved, path)
     if not isinstance(saved.get("model"), dict) or "precision" not in saved["model"]:
-        cfg = replace(cfg, model=replace(cfg.model, precision="float32"))
+        cfg = replace(cfg, model=replace(cfg.model, precision=UNNAMED_PRECISION))
     return cfg
 
 

@@ -32,6 +32,7 @@ from objnav_data.typed_config import check
 MODELS = ("rgb-resnet18", "rgbd-resnet18", "cnn")
 CNN_ENCODERS = ("cpu", "small")
 PRECISIONS = ("float32", "bfloat16", "auto")
+UNNAMED_PRECISION = "float32"  # what a config or checkpoint saved before `precision` existed trained in
 CNN_HIDDEN = 128  # the cnn's GRU width when not set: 4x cheaper to train than 512 on 2 cores
 N_GOALS = 12
 IMAGENET_MEAN = (0.485, 0.456, 0.406)

@@ -25,7 +25,7 @@ from .evaluate import evaluate_agent
 from .learner import Learner
 from .live_sampler import LiveSampler
 from .metrics import RunLog, episode_means
-from .models import agent_meta, make_agent, native_bf16
+from .models import UNNAMED_PRECISION, agent_meta, make_agent, native_bf16
 from .replay import replay_files
 from .replay_sampler import ReplaySampler, check_replay, replay_config
 from .rnd import RND, IntrinsicRewards
@@ -74,7 +74,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print, until_update: int |
         if not latest.exists():
             raise ObjnavError(f"--resume {run}: no checkpoints/latest.pt to resume from")
         resumed = checkpoint.load(latest, "--resume")
-        trained = resumed["model"]["config"].get("precision", "float32")
+        trained = resumed["model"]["config"].get("precision", UNNAMED_PRECISION)
         if trained != cfg.model.precision:
             raise ObjnavError(f"--resume {run}: its checkpoint trained in {trained}, the config asks for "
                               f"{cfg.model.precision}; resume with model.precision {trained}")
