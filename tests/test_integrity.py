@@ -66,6 +66,40 @@ def test_the_crc_is_zlibs_and_combines_as_it():
         assert crc32_combine(crc32(a), crc32(b), len(b)) == zlib.crc32(a + b)
 
 
+@pytest.mark.parametrize("compression", ["", "zstd", "lz4"])
+def test_messages_of_small_and_large_parts_read_back_whole_through_the_mcap_library(tmp_path, compression):
+    """Messages handed over as parts (a frame's view among small fields, as the recorder's) read back
+    byte for byte through the mcap library, CRCs checked, over chunks of several sizes, the writing
+    thread's compressor reused from one file to the next."""
+    from objnav_data.recording.mcap_write import McapWriter
+
+    LARGE = 4096
+
+    rng = np.random.default_rng(0)
+    sent = []
+    for k in range(2):  # two files in one thread: the second reuses the first's buffer and compressor
+        path = tmp_path / f"{k}.mcap"
+        with open(path, "wb", buffering=0) as f:
+            w = McapWriter(f, compression=compression)
+            channel = w.register_channel("/t", "raw", w.register_schema("s", "raw", b""))
+            messages = []
+            for i in range(12):
+                large = rng.integers(0, 256, LARGE + 1000 * i, dtype=np.uint8)
+                parts = (bytes([i]) * 7, memoryview(large), b"tail" * i, memoryview(large[: LARGE - 1]))
+                w.add_message(channel, i, parts, i, i)
+                messages.append(b"".join(bytes(p) for p in parts))
+                if i % (3 + k) == 2:
+                    w.flush()
+            w.finish()
+        sent.append(messages)
+        with open(path, "rb") as f:
+            got = [m.data for _, _, m in make_reader(f, validate_crcs=True).iter_messages()]
+        assert got == messages
+        with open(path, "rb") as f:
+            assert sum(type(r).__name__ == "Message" for r in StreamReader(f, validate_crcs=True).records) == 12
+    assert sent[0] != sent[1]
+
+
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
 def test_crcs_written_and_valid_for_the_mcap_library(recordings, compression):
     for path in (recordings[compression] / "episodes").glob("*.mcap"):

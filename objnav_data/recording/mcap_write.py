@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import struct
+import threading
 from collections import defaultdict
 
 from objnav_data.recording.crc import crc32, crc32_combine
@@ -28,6 +29,7 @@ _IOV_MAX = 512  # buffers per writev call (the system limit is at least 1024)
 # against 369-388 us a step, three runs) and level with it at 64x64 (41-48 against 42-57), for chunks
 # 1% and 5% larger (bench/record_speed.py, "zstd levels"): the writer thread has the least time to spare
 ZSTD_LEVEL = 1
+_SCRATCH = threading.local()  # per thread: its zstd compressor, kept across files (episodes)
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_SUMMARY_OFFSET, OP_DATA_END = 0x07, 0x08, 0x0B, 0x0E, 0x0F
 
 
@@ -55,7 +57,6 @@ class McapWriter:
         self._f = file
         self._fd = file.fileno() if file is not None else None
         self.compression = compression
-        self._compressor = None  # made by the first chunk, kept for the file's others
         # what the next chunk holds, and records not written yet
         self._pending: list = [MAGIC, _record(OP_HEADER, _str(profile) + _str(library))]
         self._schemas: list[bytes] = []  # schema records, repeated in the summary
@@ -173,11 +174,7 @@ class McapWriter:
             raw = b"".join(parts)
             chunk_crc = crc32(raw)
             if self.compression == "zstd":
-                if self._compressor is None:
-                    import zstandard
-
-                    self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
-                body = [self._compressor.compress(raw)]
+                body = [_zstd().compress(raw)]
             else:
                 import lz4.frame
 
@@ -248,6 +245,16 @@ class McapWriter:
         parts.append(MAGIC)
         self._write(parts, crc=False)
         self.bytes_written = self._offset
+
+
+def _zstd():
+    """This thread's zstd compressor, made once: ~15 us each, which every episode's file paid before."""
+    compressor = getattr(_SCRATCH, "zstd", None)
+    if compressor is None:
+        import zstandard
+
+        compressor = _SCRATCH.zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+    return compressor
 
 
 def _advance(parts: list, n: int) -> list:
