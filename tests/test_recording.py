@@ -282,6 +282,40 @@ def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys, writer
     assert code == (1 if parts else 0)  # an episode cut short is not complete until repaired
 
 
+def test_ctrl_c_with_several_workers_ends_their_episodes_and_indexes_them(tmp_path, capsys):
+    """SIGINT to a recorder with two worker processes (to its process group, as a terminal's
+    Ctrl-C): the workers ignore it and the recorder has them end the episode each has in flight,
+    so no file is cut, the index names every file, and `verify` exits 0 with nothing to repair."""
+    import pyarrow.parquet as pq
+    import signal
+    import time
+
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "2000",
+                             "--size", "32", "--policy", "expert", "--num-scenes", "1", "--workers", "2"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and len(list((out / "episodes").glob("*.mcap"))
+                                              if (out / "episodes").exists() else []) < 5:
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    lines = [line for line in err.splitlines() if line.strip() and not line.startswith("recording:")]
+    assert len(lines) == 1 and "finished episodes are kept and indexed" in lines[0], err
+    complete = sorted(p.stem for p in (out / "episodes").glob("*.mcap"))
+    assert 5 <= len(complete) < 2000
+    assert not list((out / "episodes").glob(".*.part"))
+    assert sorted(pq.read_table(out / "index.parquet").column("record_id").to_pylist()) == complete
+    assert f"the {len(complete)} finished episodes" in lines[0]
+    assert data_main(["verify", str(out)]) == 0
+    assert "index current" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("writer", ["inline", "thread", "process"])
 def test_an_interrupt_between_an_episodes_last_step_and_its_row_still_indexes_its_file(tmp_path, monkeypatch, writer):
     """Ctrl-C after an episode's last step went to the writer but before its index row was taken

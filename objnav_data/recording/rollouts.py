@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import platform
+import signal
 import subprocess
 import sys
 import time
@@ -112,7 +113,7 @@ def _plan(n_available: int, n: int, seed: int) -> list[int]:
 
 
 class RecordingInterrupted(KeyboardInterrupt):
-    """Ctrl-C while recording in one process: `episodes` finished ones are written and indexed."""
+    """Ctrl-C while recording on this machine: `episodes` finished ones are written and indexed."""
 
     def __init__(self, episodes: int) -> None:
         super().__init__(episodes)
@@ -120,10 +121,11 @@ class RecordingInterrupted(KeyboardInterrupt):
 
 
 def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]], queue,
-            rows: list | None = None, lock_fd: int | None = None) -> list[dict]:
+            rows: list | None = None, lock_fd: int | None = None, stop=None) -> list[dict]:
     """Record `jobs`; their index rows, appended to `rows` as each episode ends (so an interrupted
     caller still has those of the finished episodes). `lock_fd`: the owner's writer lock, when
-    the owner is this process (`RecordingWriter`'s)."""
+    the owner is this process (`RecordingWriter`'s). `stop`: an event that, once set, ends the
+    work after the episode in flight (a pool worker's Ctrl-C, which its parent decides)."""
     env = make_env(env_cfg)
     if queue is not None:
         queue.put(None)  # ready: progress rates count from here, not from scene generation
@@ -131,6 +133,8 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
     rows = [] if rows is None else rows
     try:
         for seq, k in jobs:
+            if stop is not None and stop.is_set():
+                break
             row = record_episode(config, env, writer, seq, k)
             rows.append(row)
             if queue is not None:
@@ -146,8 +150,19 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
     return rows
 
 
+_pool_stop = None  # a pool worker's stop event (`_pool_start`): multiprocessing hands it over only so
+
+
+def _pool_start(stop) -> None:
+    """A pool worker's start. A terminal's Ctrl-C reaches every process of the group; the parent,
+    not the worker, decides what it means (`stop`: end after the episode in flight)."""
+    global _pool_stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _pool_stop = stop
+
+
 def _pool_worker(args):
-    return _worker(*args)
+    return _worker(*args, stop=_pool_stop)
 
 
 def _meta(config: RecordConfig, env_cfg: EnvConfig) -> dict:
@@ -222,25 +237,18 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
             raise RecordingInterrupted(len(rows)) from None
     else:
         ctx = mp.get_context("spawn")
-        manager = ctx.Manager()
-        queue = manager.Queue()
+        manager = ctx.Manager()  # its server process ignores Ctrl-C itself
+        queue, stop = manager.Queue(), ctx.Event()
         jobs = [(config, env_cfg, plan[w::config.workers], queue) for w in range(config.workers)]
-        with ctx.Pool(config.workers) as pool:
+        with ctx.Pool(config.workers, initializer=_pool_start, initargs=(stop,)) as pool:
             result = pool.map_async(_pool_worker, jobs)
-            done = 0
-            while done < len(plan):
-                try:
-                    item = queue.get(timeout=0.5)
-                except Exception:  # queue.Empty: just check on the pool
-                    if result.ready():
-                        result.get()  # raises a worker's error here
-                        break
-                    continue
-                if item is None:
-                    progress(None)
-                    continue
-                done += 1
-                progress(*item)
+            try:
+                _follow(result, queue, progress, len(plan))
+            except KeyboardInterrupt:  # each worker ends its episode in flight; their rows indexed
+                stop.set()
+                rows = sorted((r for part in result.get() for r in part), key=lambda r: r["record_id"])
+                write_index(Path(config.out), rows)
+                raise RecordingInterrupted(len(rows)) from None
             rows = [r for part in result.get() for r in part]
     rows.sort(key=lambda r: r["record_id"])  # in plan order, whichever worker recorded what
     write_index(Path(config.out), rows)
@@ -253,6 +261,24 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
         summary["nodes"] = {node: {**n, "steps_per_second": n["steps"] / max(n["seconds"], 1e-9)}
                             for node, n in nodes.items()}
     return summary
+
+
+def _follow(result, queue, progress, n: int) -> None:
+    """The pool's progress reports, until its `n` episodes are done (or a worker's error)."""
+    done = 0
+    while done < n:
+        try:
+            item = queue.get(timeout=0.5)
+        except Exception:  # queue.Empty: just check on the pool
+            if result.ready():
+                result.get()  # raises a worker's error here
+                return
+            continue
+        if item is None:
+            progress(None)
+            continue
+        done += 1
+        progress(*item)
 
 
 class _Callback:
