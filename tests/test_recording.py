@@ -245,18 +245,14 @@ def test_resimulation_matches(raw_recording):
     assert record_main(["--resimulate", str(files[-1])]) == 0
 
 
-@pytest.mark.parametrize("writer", ["thread", "process"])
-def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys, writer):
-    """SIGINT to a one-process recorder (to its process group, as a terminal's Ctrl-C: a writer
-    process ignores it): exit 130, one line, and an index of exactly the finished files written
-    before it exits (a recorder in one process keeps no periodic index)."""
-    import pyarrow.parquet as pq
+def ctrl_c_recorder(out: Path, *flags: str) -> tuple[int, list[str], str]:
+    """`objnav-record` into `out`, SIGINT to its process group (as a terminal's Ctrl-C) once five
+    episode files are whole: its exit code, its stderr's lines but the progress line, and stderr."""
     import signal
     import time
 
-    out = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "400",
-                             "--size", "32", "--policy", "expert", "--num-scenes", "1", "--writer", writer],
+    proc = subprocess.Popen([sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--size", "32",
+                             "--policy", "expert", "--num-scenes", "1", *flags],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.time() + 120
@@ -264,12 +260,23 @@ def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys, writer
                                               if (out / "episodes").exists() else []) < 5:
             time.sleep(0.02)
         os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130
-    lines = [line for line in err.splitlines() if line.strip() and not line.startswith("recording:")]
+    return proc.returncode, [line for line in err.splitlines() if line.strip() and not line.startswith("recording:")], err
+
+
+@pytest.mark.parametrize("writer", ["thread", "process"])
+def test_ctrl_c_keeps_and_indexes_the_finished_episodes(tmp_path, capsys, writer):
+    """SIGINT to a one-process recorder (to its process group, as a terminal's Ctrl-C: a writer
+    process ignores it): exit 130, one line, and an index of exactly the finished files written
+    before it exits (a recorder in one process keeps no periodic index)."""
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "interrupted"
+    code, lines, err = ctrl_c_recorder(out, "--episodes", "400", "--writer", writer)
+    assert code == 130
     assert len(lines) == 1 and "finished episodes are kept and indexed" in lines[0], err
     assert "Traceback" not in err
     complete = sorted(p.stem for p in (out / "episodes").glob("*.mcap"))
@@ -287,25 +294,10 @@ def test_ctrl_c_with_several_workers_ends_their_episodes_and_indexes_them(tmp_pa
     Ctrl-C): the workers ignore it and the recorder has them end the episode each has in flight,
     so no file is cut, the index names every file, and `verify` exits 0 with nothing to repair."""
     import pyarrow.parquet as pq
-    import signal
-    import time
 
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "2000",
-                             "--size", "32", "--policy", "expert", "--num-scenes", "1", "--workers", "2"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        deadline = time.time() + 120
-        while time.time() < deadline and len(list((out / "episodes").glob("*.mcap"))
-                                              if (out / "episodes").exists() else []) < 5:
-            time.sleep(0.02)
-        os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130
-    lines = [line for line in err.splitlines() if line.strip() and not line.startswith("recording:")]
+    code, lines, err = ctrl_c_recorder(out, "--episodes", "2000", "--workers", "2")
+    assert code == 130 and "Traceback" not in err
     assert len(lines) == 1 and "finished episodes are kept and indexed" in lines[0], err
     complete = sorted(p.stem for p in (out / "episodes").glob("*.mcap"))
     assert 5 <= len(complete) < 2000
