@@ -226,6 +226,35 @@ def test_driver_killed_leaves_a_recording_repair_completes(cluster, tmp_path):
     assert 3 <= len(index) < 40 and len({r["record_id"] for r in index}) == len(index)
 
 
+def test_ctrl_c_on_ray_ends_the_episodes_in_flight_and_indexes_them(cluster, tmp_path):
+    """SIGINT to the driver (its process group, as a terminal's Ctrl-C): no more episodes are
+    handed out, those in flight end on their actors, and the index names every file: exit 130,
+    no file cut, `verify` exits 0."""
+    import pyarrow.parquet as pq
+
+    from objnav_data.cli.main import main as data_main
+
+    out = tmp_path / "ray"
+    slow = [*RECORD, "--policy", "expert", "--size", "128", "--max-steps", "100"]
+    proc = subprocess.Popen([sys.executable, "-m", "objnav_data.cli.record", "--out", str(out), "--episodes", "40",
+                             *slow, "--backend", "ray", "--ray-address", cluster],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "episodes").glob("*.mcap"))) < 3:
+        time.sleep(0.02)
+    assert proc.poll() is None, "still recording when interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130 and "Traceback" not in err, err[-2000:]
+    said = re.search(r"the (\d+) finished episodes are kept and indexed", err)
+    assert said, err[-2000:]
+    files = sorted(p.name for p in (out / "episodes").iterdir())
+    index = pq.read_table(out / "index.parquet").to_pylist()
+    assert 3 <= len(index) == int(said.group(1)) < 40
+    assert files == sorted(Path(r["file"]).name for r in index)  # no .part: every episode in flight ended
+    assert data_main(["verify", str(out)]) == 0
+
+
 def test_driver_killed_mid_training_resumes_to_the_local_weights(cluster, tmp_path):
     """SIGKILL of a training driver on Ray, then `--resume` on Ray: the run ends bit for bit where an
     uninterrupted local run does."""

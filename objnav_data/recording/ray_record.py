@@ -22,6 +22,15 @@ from objnav_data.recording.writer import RecordingWriter
 IN_FLIGHT = 2  # episodes queued per actor: the next one starts while the driver takes in the last
 
 
+class RayRecordingInterrupted(KeyboardInterrupt):
+    """Ctrl-C in `record_on_ray`, after the episodes in flight ended: the index rows of every
+    episode finished (their files whole)."""
+
+    def __init__(self, rows: list[dict]) -> None:
+        super().__init__(len(rows))
+        self.rows = rows
+
+
 class RecordWorker:
     """One env and its episode writer, on whichever node Ray places it."""
 
@@ -132,6 +141,17 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
                 take(job[0], row, node, seconds)
             for a in list(load):
                 feed(a)
+    except KeyboardInterrupt:  # no more episodes handed out; those in flight end, and are kept
+        log("interrupted: waiting for the episodes in flight to end (Ctrl-C again: stop now, they are cut)")
+        try:
+            for ref, (actor, job) in list(inflight.items()):
+                try:
+                    take(job[0], *ray.get(ref))
+                except Exception:  # lost with its actor: its file stays a .part for repair
+                    continue
+        except KeyboardInterrupt:
+            pass
+        raise RayRecordingInterrupted([rows[seq] for seq, _ in plan if seq in rows]) from None
     finally:
         kill_actors(list(load))
     return [rows[seq] for seq, _ in plan], nodes

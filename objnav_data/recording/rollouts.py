@@ -221,20 +221,21 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
     t0 = time.perf_counter()
     nodes = None
     if config.backend == "ray":
-        from objnav_data.recording.ray_record import record_on_ray
+        from objnav_data.recording.ray_record import RayRecordingInterrupted, record_on_ray
 
         def log(line: str) -> None:
             getattr(progress, "end_line", lambda: None)()
             print(f"objnav-record: {line}", file=sys.stderr, flush=True)
-        rows, nodes = record_on_ray(config, env_cfg, plan, progress, log)
+        try:
+            rows, nodes = record_on_ray(config, env_cfg, plan, progress, log)
+        except RayRecordingInterrupted as exc:
+            _interrupted(config, exc.rows)
     elif config.workers == 1:
         rows = []
         try:
             _worker(config, env_cfg, plan, _Callback(progress), rows, lock_fd)
         except KeyboardInterrupt:  # the finished episodes indexed, so the recording needs no repair for them
-            rows.sort(key=lambda r: r["record_id"])
-            write_index(Path(config.out), rows)
-            raise RecordingInterrupted(len(rows)) from None
+            _interrupted(config, rows)
     else:
         ctx = mp.get_context("spawn")
         manager = ctx.Manager()  # its server process ignores Ctrl-C itself
@@ -246,9 +247,7 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
                 _follow(result, queue, progress, len(plan))
             except KeyboardInterrupt:  # each worker ends its episode in flight; their rows indexed
                 stop.set()
-                rows = sorted((r for part in result.get() for r in part), key=lambda r: r["record_id"])
-                write_index(Path(config.out), rows)
-                raise RecordingInterrupted(len(rows)) from None
+                _interrupted(config, [r for part in result.get() for r in part])
             rows = [r for part in result.get() for r in part]
     rows.sort(key=lambda r: r["record_id"])  # in plan order, whichever worker recorded what
     write_index(Path(config.out), rows)
@@ -261,6 +260,13 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
         summary["nodes"] = {node: {**n, "steps_per_second": n["steps"] / max(n["seconds"], 1e-9)}
                             for node, n in nodes.items()}
     return summary
+
+
+def _interrupted(config: RecordConfig, rows: list[dict]) -> None:
+    """After Ctrl-C: the index of the finished episodes, so that the recording needs no repair for
+    them; then `RecordingInterrupted`."""
+    write_index(Path(config.out), sorted(rows, key=lambda r: r["record_id"]))
+    raise RecordingInterrupted(len(rows)) from None
 
 
 def _follow(result, queue, progress, n: int) -> None:
