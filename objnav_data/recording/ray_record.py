@@ -141,7 +141,7 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
                 take(job[0], row, node, seconds)
             for a in list(load):
                 feed(a)
-    except KeyboardInterrupt:  # no more episodes handed out; those in flight end, and are kept
+    except KeyboardInterrupt:  # no more episodes handed out; those in flight (and queued: IN_FLIGHT) end, kept
         log("interrupted: waiting for the episodes in flight to end (Ctrl-C again: stop now, they are cut)")
         try:
             for ref, (actor, job) in list(inflight.items()):

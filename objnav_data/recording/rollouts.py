@@ -150,7 +150,7 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
     return rows
 
 
-_pool_stop = None  # a pool worker's stop event (`_pool_start`): multiprocessing hands it over only so
+_pool_stop = None  # a pool worker's stop event, set by `_pool_start`: an Event reaches a pool's workers only that way
 
 
 def _pool_start(stop) -> None:
