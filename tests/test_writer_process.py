@@ -28,7 +28,8 @@ from objnav_train.training_recorder import TrainingRecorder
 SIZE = 32
 
 
-def record_random(out: Path, writer: str, n: int = 6, size: int = SIZE, depth: bool = False) -> None:
+def record_random(out: Path, writer: str, n: int = 6, size: int = SIZE, depth: bool = False,
+                  policy_out: bool = True) -> None:
     env = make_env(split="val", procedural_scenes=2, episodes_per_scene=6, width=size, height=size, depth=depth,
                    order="sequential", reward="explore-till-seen-count", max_steps=12)
     w = RecordingWriter(out, RecorderOptions(writer=writer, flush_every=2), meta={"test": True})
@@ -40,7 +41,8 @@ def record_random(out: Path, writer: str, n: int = 6, size: int = SIZE, depth: b
         while not done:
             a = policy(env)
             obs, _, term, trunc, info = env.step(a)
-            done = ep.step(a, obs, info["record"], info.get("episode_end"), policy_out={"log_prob": -0.25 * k})
+            done = ep.step(a, obs, info["record"], info.get("episode_end"),
+                           policy_out={"log_prob": -0.25 * k} if policy_out else None)
         w.finished(ep)
     w.close()
     env.close()
@@ -80,6 +82,33 @@ def test_same_files_as_the_inline_writer(tmp_path, monkeypatch, size, ring, dept
                      for rid in ids(tmp_path / "process")]
     assert data_main(["verify", str(tmp_path / "process")]) == 0
     assert writer_of(tmp_path / "process") is None  # the child held the lock too, and let it go
+
+
+@pytest.mark.parametrize("size, depth", [(SIZE, False), (64, True)])
+def test_steps_packed_into_the_log_write_what_the_inline_writer_writes(tmp_path, monkeypatch, size, depth):
+    """Without policy outputs a single env's steps go packed into the shared log (`step_log`), not
+    pickled: the files decode to the inline writer's, every field of every step, frames and depth."""
+    from objnav_data.recording import step_log
+
+    packed = []
+    real = step_log.LogWriter.step
+    monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (packed.append(a[0]), real(self, *a))[1])
+    record_random(tmp_path / "process", "process", size=size, depth=depth, policy_out=False)
+    record_random(tmp_path / "inline", "inline", size=size, depth=depth, policy_out=False)
+    steps = Recording(tmp_path / "inline").index.column("steps").to_pylist()
+    assert len(packed) == (sum(steps) - len(steps) if step_log.ORDERED else 0)  # every step but each episode's last
+    assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
+    assert data_main(["verify", str(tmp_path / "process")]) == 0
+
+
+def test_a_frame_larger_than_the_ring_and_the_pipes_buffer_goes_whole(tmp_path, monkeypatch):
+    """640x640 frames (1.2 MB) with a ring of 100 kB: each step is pickled whole and goes down the
+    pipe, more than its 1 MB buffer holds, while the child reads it; the files are the inline
+    writer's."""
+    monkeypatch.setattr(frame_ring, "CAPACITY", 100_000)
+    for writer in ("process", "inline"):
+        record_random(tmp_path / writer, writer, n=2, size=640)
+    assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
 
 
 def record_vector(out: Path, writer: str, steps: int = 20, size: int = SIZE) -> None:
@@ -228,27 +257,27 @@ def test_the_child_runs_from_a_script_without_a_main_guard(tmp_path):
 
 
 def test_a_sync_answered_while_sending_still_counts(tmp_path):
-    """The child can answer a sync before the sender is back from sending it (here made certain
-    by a pause after each send); that answer, taken in with the send's own look for replies, must
-    still end the join instead of leaving it waiting for another."""
+    """The child can answer a sync before the sender is back from publishing it (here made certain
+    by a pause after each message); that answer, taken in before the join looks for it, must still
+    end the join instead of leaving it waiting for another."""
     import threading
 
     env = make_env(split="val", procedural_scenes=1, episodes_per_scene=4, width=SIZE, height=SIZE, max_steps=3)
     w = RecordingWriter(tmp_path / "rec", RecorderOptions(writer="process"), meta={"test": True})
     obs, info = env.reset(seed=0)
     ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=0)
-    jobs = w._process._jobs
-    send = jobs.send
+    w.drain()  # the child is up
+    process = w._process
+    publish = process._publish
+    early = []  # per sync: answered before the join looked for it
 
-    class SlowSender:  # a Connection's methods cannot be patched: stand in for it
-        def send(self, batch) -> None:
-            send(batch)
-            time.sleep(0.05)
+    def slow_publish(message) -> None:
+        publish(message)
+        time.sleep(0.05)
+        if message == ("sync",):
+            early.append(process._ring.replies > process._heard)
 
-        def __getattr__(self, name):
-            return getattr(jobs, name)
-
-    w._process._jobs = SlowSender()
+    process._publish = slow_publish
 
     def work() -> None:
         nonlocal ep, obs, info
@@ -266,6 +295,7 @@ def test_a_sync_answered_while_sending_still_counts(tmp_path):
     t.start()
     t.join(60)
     assert not t.is_alive(), "a join waited for an answer it had already read"
+    assert len(early) >= 10 and all(early)
     w.close()
     rows = Recording(tmp_path / "rec").index.to_pylist()
     done = [r for r in rows if r["status"] == "complete"]

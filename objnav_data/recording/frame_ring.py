@@ -151,6 +151,15 @@ class RingReader:
         self._read(token.rows[-1].end)
         return out
 
+    def bytes_at(self, offset: int, n: int) -> bytes:
+        """`n` bytes placed at `offset` (a pickled message), copied out; their room is given back
+        by `release`, once what the message stands for is out too."""
+        return self._map[offset:offset + n]
+
+    def release(self, end: int) -> None:
+        """Give back the ring up to position `end`."""
+        self._read(end)
+
     def _read(self, end: int) -> None:
         if end > self._control[0]:  # the copy is made before its room is given back
             self._control[0] = end

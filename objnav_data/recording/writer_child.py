@@ -1,112 +1,149 @@
 """The writer process's side (`writer_process.WriterProcess` runs this module in an isolated
-interpreter with the arguments JOBS_FD REPLIES_FD RING_FD RING_BYTES DIR): batches of
-messages from the pipe, their frames from the shared ring (`frame_ring`), turned into episode files
-by `EpisodeWriter`s, in order, until told to stop or the parent is gone.
+interpreter with the arguments JOBS_FD REPLIES_FD RING_FD RING_BYTES LOG_FD PARENT_PID DIR): the
+messages published in the shared log (`step_log`), their frames from the shared ring
+(`frame_ring`), turned into episode files by `EpisodeWriter`s, in order, until told to stop or the
+parent is gone (then what the log holds is written first).
 
-The child never sleeps in a read of the pipe: it looks into it and, finding nothing, sleeps on a
-timer (from 0.5 up to 4 ms). A write into a pipe whose reader is asleep in it wakes that reader,
-and on this VM that cost the stepping side 29 us a write at the median and 190 at the 90th
-percentile, against 9 and 17 with a reader on a timer (/tmp script, 3,000 writes of 4 kB)."""
+The child never sleeps in a read: finding the log empty, it sleeps on a timer (from 0.2 up to 2
+ms). A write into a pipe whose reader is asleep in it wakes that reader, and on this VM that cost
+the stepping side 29 us a write at the median and 190 at the 90th percentile (/tmp script, 3,000
+writes of 4 kB); the log needs no write at all."""
 
 from __future__ import annotations
 
+import math
 import os
+import pickle
 import signal
 import sys
 import time
 from multiprocessing.connection import Connection
 from pathlib import Path
 
-from objnav_data.env.records import EpisodeStart
+from objnav_data.env.records import EpisodeStart, StepRecord
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.frame_ring import RingReader
+from objnav_data.recording.frame_ring import RingArray, RingReader
+from objnav_data.recording.step_log import BREAKDOWN_KEYS, K_PICKLED, K_STEP, LogReader, frame_shapes
 from objnav_data.recording.writer import EpisodeWriter, batch_row
 
-IDLE_SLEEP = (0.0005, 0.004)  # seconds the child sleeps when the pipe is empty: first, and at most
+IDLE_SLEEP = (0.0002, 0.002)  # seconds the child sleeps when the log is empty: first, and at most
+REPORT_EVERY = 32  # files written before the child reports their sizes unasked (also when it idles)
 
 
-def _serve(jobs: Connection, replies: Connection, ring: RingReader) -> None:
-    """The child: run the batches of messages until told to stop or the parent is gone."""
+def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogReader, parent: int) -> None:
+    """The child: run the published messages until told to stop or the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when the recording closes
 
     def say(message: tuple) -> None:
         try:
             replies.send(message)
-        except OSError:  # the parent is gone; the next read ends the loop
+        except OSError:  # the parent is gone; the log tells the rest
             return
         ring.replied()  # after the reply is in the pipe: the parent reads it when it sees the count
 
+    def report() -> None:
+        if written:
+            say(("written", dict(written)))
+            written.clear()
+
     def advance(record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
-        """One step of an episode; a finished file's size is reported with the batch."""
+        """One step of an episode; a finished file's size is reported later, with others."""
         w = writers[record_id]
         if w.step(action, obs, record, end, policy_out):
             written[record_id] = w.bytes
             del writers[record_id]
+            if len(written) >= REPORT_EVERY:
+                report()
 
     directory = options = None
     writers: dict[str, EpisodeWriter] = {}
-    written: dict[str, int] = {}  # files finished since the last report: record id -> bytes
+    numbers: dict[int, tuple[str, dict]] = {}  # an episode's number in the log -> its record id, frames' shapes
+    written: dict[str, int] = {}  # files finished and not reported yet: record id -> bytes
     sent: dict[int, object] = {}  # token -> what was sent once (grids, configs)
     scene_headers: dict = {}
     error = None
     nap = IDLE_SLEEP[0]
     while True:
-        try:
-            if not jobs.poll():  # (at the parent's end of the pipe, poll says there is: recv ends it)
-                time.sleep(nap)
-                nap = min(2 * nap, IDLE_SLEEP[1])
-                continue
-            nap = IDLE_SLEEP[0]
-            batch = jobs.recv()
-        except (EOFError, OSError):  # the parent is gone: what it sent is written
-            break
-        if batch is None:
-            break
-        # the batch's frames copied out of the ring at once: its room is given back before the work
-        batch = [ring.restore(message) for message in batch]
-        written.clear()
-        for message in batch:
-            kind = message[0]
-            if kind == "open":
-                directory, options = Path(message[1]), message[2]
-                continue
-            if kind == "sync":
-                if written:
-                    say(("written", written))
-                written.clear()
-                say(("synced", None))
-                continue
-            if error is not None:
-                continue
+        if log.tail == log.published:
+            report()
+            if os.getppid() != parent and log.tail == log.published:  # gone, and all it published is done
+                break
+            time.sleep(nap)
+            nap = min(2 * nap, IDLE_SLEEP[1])
+            continue
+        nap = IDLE_SLEEP[0]
+        kind = log.kind()
+        if kind == K_STEP:
+            message = _step(log.step(), numbers, ring)
+        elif kind == K_PICKLED:
+            offset, n, end = log.pickled()
+            message = _restored(ring, pickle.loads(ring.bytes_at(offset, n)))
+            ring.release(end)  # after the message's frames were taken out
+        else:  # down the pipe, in its turn
             try:
-                if kind == "step":
-                    advance(*message[1:])
-                elif kind == "step_all":
-                    _, ids, actions, obs, records, ends, policy = message
-                    for i, record_id in enumerate(ids):
-                        advance(record_id, int(actions[i]), batch_row(obs, i), records[i], ends[i],
-                                batch_row(policy, i))
-                elif kind == "begin":
-                    _, record_id, fields, grid, config, obs, first, policy, seed = message
-                    episode, difficulty, horizon, noise_seed, targets = fields
-                    start = EpisodeStart(episode=episode, difficulty=difficulty, start_horizon=horizon,
-                                         noise_seed=noise_seed, grid=_known(sent, grid), targets=targets,
-                                         config=_known(sent, config))
-                    writers[record_id] = EpisodeWriter(directory, record_id, start, obs, first, policy, options,
-                                                       seed, scene_headers)
-                elif kind == "abort":
-                    w = writers.pop(message[1], None)
-                    if w is not None:
-                        w.abort()
-            except BaseException as exc:  # reported; later work stops, as the writer thread's does
-                error = exc
-                say(("error", _picklable(exc)))
-        if written:
-            say(("written", written))
+                message = _restored(ring, pickle.loads(jobs.recv_bytes()))
+            except (EOFError, OSError):  # the parent died sending it: nothing after it was published
+                break
+        log.read()
+        if message is None:
+            break
+        kind = message[0]
+        if kind == "open":
+            directory, options = Path(message[1]), message[2]
+            continue
+        if kind == "sync":
+            report()
+            say(("synced", None))
+            continue
+        if error is not None:
+            continue
+        try:
+            if kind == "step":
+                advance(*message[1:])
+            elif kind == "step_all":
+                _, ids, actions, obs, records, ends, policy = message
+                for i, record_id in enumerate(ids):
+                    advance(record_id, int(actions[i]), batch_row(obs, i), records[i], ends[i], batch_row(policy, i))
+            elif kind == "begin":
+                _, record_id, number, fields, grid, config, obs, first, policy, seed = message
+                numbers[number] = (record_id, frame_shapes(obs))
+                episode, difficulty, horizon, noise_seed, targets = fields
+                start = EpisodeStart(episode=episode, difficulty=difficulty, start_horizon=horizon,
+                                     noise_seed=noise_seed, grid=_known(sent, grid), targets=targets,
+                                     config=_known(sent, config))
+                writers[record_id] = EpisodeWriter(directory, record_id, start, obs, first, policy, options,
+                                                   seed, scene_headers)
+            elif kind == "abort":
+                w = writers.pop(message[1], None)
+                if w is not None:
+                    w.abort()
+        except BaseException as exc:  # reported; later work stops, as the writer thread's does
+            error = exc
+            say(("error", _picklable(exc)))
+    report()
     for w in writers.values():  # episodes in flight stay as readable .part files
         w.abort()
     say(("closed", None))  # the parent returns from its close on this, not on the exit
     replies.close()
+
+
+def _restored(ring: RingReader, message):
+    """A pickled message with its frames taken out of the ring (None, the close, as it is)."""
+    return message if message is None else ring.restore(message)
+
+
+def _step(values: tuple, numbers: dict, ring: RingReader) -> tuple:
+    """A packed step (`step_log.STEP`) as the message it stands for, its frames taken out of the ring."""
+    (_, number, action, goal, rgb_at, rgb_end, depth_at, depth_end, step, x, y, z, rotation, horizon, success,
+     visible, seen, cell, visits, visited, n_grid, path_length, geodesic, reward, *breakdown) = values
+    record_id, shapes = numbers[number]
+    obs = {"rgb": ring.take(RingArray(rgb_at, *shapes["rgb"], rgb_end)), "goal": goal}
+    if depth_end:
+        obs["depth"] = ring.take(RingArray(depth_at, *shapes["depth"], depth_end))
+    record = StepRecord(step, (x, y, z), rotation, horizon, success, visible, seen, cell, visits, visited, n_grid,
+                        path_length, None if math.isnan(geodesic) else geodesic, reward,
+                        dict(zip(BREAKDOWN_KEYS, breakdown)), None)
+    return ("step", record_id, action, obs, record, None, None)
 
 
 def _known(sent: dict, token: tuple):
@@ -126,7 +163,7 @@ def _picklable(exc: BaseException) -> BaseException:
 
 if __name__ == "__main__":
     _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False),
-           RingReader(int(sys.argv[3]), int(sys.argv[4])))
+           RingReader(int(sys.argv[3]), int(sys.argv[4])), LogReader(int(sys.argv[5])), int(sys.argv[6]))
     # every file is closed and the replies are sent: skip the interpreter's teardown (~150 ms with
     # numba loaded), which the recorder's close would wait for
     sys.stdout.flush()

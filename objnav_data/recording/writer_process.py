@@ -1,23 +1,24 @@
 """The recorder's writer process (`RecorderOptions(writer="process")`): every episode file of a
 recording made in a child process (`writer_child.py`), so its Python (protobuf messages, MCAP
 records, CRCs, compression) runs on the other core under its own GIL instead of contending with
-the stepping thread for this one. The stepping side copies each step's frames into shared
-memory the child maps (`frame_ring`) and pickles the rest (its records) into a pipe, or a vector
-env's step as one message (`step_all`). Neither side waits in a syscall for the other in the
-steady state: the child naps on a timer when it finds the pipe empty (`writer_child`), and tells
-how far it has read the ring, and how many replies it has sent, in the ring's control words. A
-fresh interpreter takes 0.7-1.5 s to start (its imports alone, numba's among them, ~0.4 s).
+the stepping thread for this one. The stepping side copies each step's frames into shared memory
+the child maps (`frame_ring`) and publishes the step in a log of slots there (`step_log`): a single
+env's step packed, any other message (a begin, an episode's end, a vector env's step) pickled into
+the ring, or down a pipe when too large for it. Neither side makes a syscall for the other in the
+steady state: the child naps on a timer when the log is empty, and tells how far it has read the
+ring and the log, and how many replies it has sent, in control words. A fresh interpreter takes
+~0.5-1.5 s to start (its imports alone, numba's among them, ~0.35 s).
 
-Crash safety as the thread's: a step reaches the pipe at the latest with the next `BATCH`
-messages, and an episode's last step at once, so a kill of this process loses at most the steps
-in flight, never a finished episode (the child reads what the pipe holds, finishes those files,
-and leaves the episodes in flight as `.part` files). An error in the child (a full disk) stops
-its later work and is raised here at the next call, as the thread's; the child ignores Ctrl-C
-(this process decides when it closes)."""
+Crash safety: a message is the child's once published, so a kill of this process loses nothing it
+handed over (the child writes what the log holds, finishes those files, and leaves the episodes in
+flight as `.part` files). An error in the child (a full disk) stops its later work and is raised
+here at the next call, as the thread's; the child ignores Ctrl-C (this process decides when it
+closes)."""
 
 from __future__ import annotations
 
 import os
+import pickle
 import subprocess
 import sys
 import threading
@@ -28,6 +29,7 @@ import numpy as np
 
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
+from objnav_data.recording.step_log import ORDERED, LogWriter, frame_shapes, packable
 from objnav_data.recording.writer_thread import owned_array
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
@@ -36,10 +38,7 @@ CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 # caller's `types.py` or `queue.py` beside its script cannot stand in for the standard library's
 _START = ("import runpy, sys; sys.path += [p for p in sys.argv.pop(1).split(__import__('os').pathsep) "
           f"if p not in sys.path]; runpy.run_module({CHILD!r}, run_name='__main__', alter_sys=True)")
-BATCH = 4  # messages held back at most before they go down the pipe together: with 4 rather than 16
-# the child keeps within a few steps of the env, and a recording's close waits less for it (12 expert
-# episodes at 224x224: 4.3 against 6.9 ms; the hand-off no dearer, a /tmp script)
-PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it: ~80 single 64x64 steps of slack
+PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it (messages too large for the ring)
 
 
 class WriterProcess:
@@ -53,23 +52,25 @@ class WriterProcess:
         jobs_in, jobs_out = os.pipe()
         replies_in, replies_out = os.pipe()
         _widen(jobs_out)
-        self._ring = RingWriter()
-        fds = (jobs_in, replies_out, self._ring.fd) + ((lock_fd,) if lock_fd is not None else ())
+        self._ring, self._log = RingWriter(), LogWriter()
+        fds = (jobs_in, replies_out, self._ring.fd, self._log.fd) + ((lock_fd,) if lock_fd is not None else ())
         self._proc = subprocess.Popen([sys.executable, "-I", "-c", _START, os.pathsep.join(filter(None, sys.path)),
                                        str(jobs_in), str(replies_out), str(self._ring.fd), str(self._ring.capacity),
+                                       str(self._log.fd), str(os.getpid()),
                                        os.fspath(episodes_dir)],  # the directory too, for `ps`
                                       pass_fds=fds, stdin=subprocess.DEVNULL)
         os.close(jobs_in)
         os.close(replies_out)
         self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
-        self._pending: list[tuple] = [("open", os.fspath(episodes_dir), options)]
         self._sent: dict[int, object] = {}  # id -> what `_once` has sent
+        self._episodes: dict[str, tuple[int, dict]] = {}  # record id -> (its number in the log, its frames' shapes)
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self._error: BaseException | None = None
         self._syncs = self._synced = 0  # syncs asked for, and answered
         self._heard = 0  # the child's replies read
         self._closed = False  # the child's last reply: every file of its closed
         self._ended = False  # close() has run
+        self._publish(("open", os.fspath(episodes_dir), options))
 
     def _once(self, value) -> tuple:
         """`value`'s token and, the first time, `value` itself: a scene's grid, the env's config
@@ -83,50 +84,69 @@ class WriterProcess:
     def begin(self, record_id: str, start, obs: dict, first, policy: str, seed: int) -> None:
         """The episode's start goes as its fields, its grid and config as tokens (each sent once):
         pickled whole, an EpisodeStart cost ~40 us, most of it the config."""
+        number = len(self._episodes)
+        self._episodes[record_id] = (number, frame_shapes(obs))
         fields = (start.episode, start.difficulty, start.start_horizon, start.noise_seed, start.targets)
-        self._put(("begin", record_id, fields, self._once(start.grid), self._once(start.config), obs, first,
-                   policy, seed), False)
+        self._put(("begin", record_id, number, fields, self._once(start.grid), self._once(start.config), obs, first,
+                   policy, seed))
 
     def step(self, record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
-        """A step of one episode, its end sent at once. Its frames go straight into the ring when a
-        message's worth always fits (at most three, each within a quarter of the ring), without
-        `_own`'s sizing: 10.0 against 11.8 us a 224x224 step (sends included, a /tmp loop)."""
+        """A step of one episode. In the common case (its frames as at the start, within a quarter
+        of the ring each; no end, policy outputs or RND inputs) its frames go into the ring and the
+        rest is packed into a slot of the log (`step_log`); otherwise the message is pickled."""
         if self._error is not None:
             raise self._error
+        if self._ring.replies > self._heard:
+            self._replies()
+        number, shapes = self._episodes[record_id]
         ring = self._ring
-        room = ring.capacity // 4
-        if len(obs) > 3 or any(_large(v) and ring_bytes(v) > room for v in obs.values()):
-            return self._put(("step", record_id, action, obs, record, end, policy_out), end is not None)
-        obs = {k: (self._place(ring, v) if _large(v) else owned_array(v)) if type(v) is np.ndarray else v
-               for k, v in obs.items()}
-        if policy_out is not None:
-            policy_out = {k: owned_array(v) if type(v) is np.ndarray else v for k, v in policy_out.items()}
-        self._pending.append(("step", record_id, action, obs, record, end, policy_out))
-        if end is not None or len(self._pending) >= BATCH:
-            self._send()
+        if (end is None and policy_out is None and packable(obs, record, shapes)
+                and all(ring_bytes(obs[k]) * 4 <= ring.capacity for k in shapes)):
+            rgb = self._place(ring, obs["rgb"])
+            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
+            self._wait_for_log()
+            self._log.step(number, action, obs["goal"], rgb, depth, record)
+            return
+        self._put(("step", record_id, action, obs, record, end, policy_out))
 
     def step_all(self, record_ids: list[str], actions, obs: dict, records: list, ends: list,
                  policy: dict | None) -> None:
         """One step of several episodes in one message: their observations and policy outputs as
         arrays with a row each (pickled once, not once an episode)."""
-        self._put(("step_all", record_ids, actions, obs, records, ends, policy), True)
+        self._put(("step_all", record_ids, actions, obs, records, ends, policy))
 
     def abort(self, record_id: str) -> None:
-        self._put(("abort", record_id), True)
+        self._put(("abort", record_id))
 
-    def _put(self, message: tuple, now: bool) -> None:
+    def _put(self, message: tuple) -> None:
         self.check()
-        message = self._own(message)  # first: waiting for room in the ring sends what is pending
-        self._pending.append(message)
-        if now or len(self._pending) >= BATCH:
-            self._send()
+        if self._ring.replies > self._heard:
+            self._replies()
+        self._publish(self._own(message))
+
+    def _publish(self, message) -> None:
+        """`message` pickled into the ring behind its frames and its slot published; down the pipe
+        when the ring has no room for it at once (its frames, placed, may be what fills the ring:
+        only the message lets the child read them) or where stores are not seen in order."""
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        token = self._ring.place(np.frombuffer(data, np.uint8)) if ORDERED and len(data) * 4 <= self._ring.capacity \
+            else None
+        self._wait_for_log()
+        if token is not None:
+            self._log.pickled(token)
+            return
+        self._log.piped()  # first: a message larger than the pipe's buffer is sent only as the child reads it
+        try:
+            self._jobs.send_bytes(data)
+        except (BrokenPipeError, ConnectionResetError, EOFError):
+            self._died()
 
     def _own(self, message: tuple) -> tuple:
         """`message` with its dicts' large arrays copied into the ring (a `RingArray` or, for an
         array over a quarter of the ring, `RingRows` in their place) and their other writeable
         arrays copied: the caller may reuse its buffers. A message whose pieces could not all be in
-        the ring at once (with a lap's waste) travels whole in the pipe: its first pieces, unsent,
-        could never be read to make room."""
+        the ring at once (with a lap's waste) is pickled whole, arrays and all: its first pieces,
+        unpublished, could never be read to make room."""
         dicts = [i for i, part in enumerate(message) if type(part) is dict]
         if not dicts:
             return message
@@ -148,31 +168,22 @@ class WriterProcess:
 
     def _place(self, ring: RingWriter, array: np.ndarray) -> RingArray:
         while (token := ring.place(array)) is None:  # the child has not read that far yet
-            if self._pending:
-                self._send()  # what it has yet to read may be waiting here (this takes in its replies)
-            else:
-                self._wait_for_room(ring.released + 1)
+            self._wait(lambda position=ring.released + 1: ring.released >= position)
         return token
 
-    def _wait_for_room(self, position: int) -> None:
-        """Until the child has read the ring up to `position`. It is at work on what it has: a short
-        nap between looks at its control word."""
-        while self._ring.released < position:
+    def _wait_for_log(self) -> None:
+        if self._log.full:
+            self._wait(lambda: not self._log.full)
+
+    def _wait(self, ready) -> None:
+        """Until `ready()`: the child is at work on what it has; a short nap between looks at its
+        control words."""
+        while not ready():
             self._replies()
             self.check()  # a child that failed may never read on
             if self._proc.poll() is not None:
                 self._died()
             time.sleep(0.0002)
-
-    def _send(self) -> None:
-        if not self._pending:
-            return
-        batch, self._pending = self._pending, []
-        try:
-            self._jobs.send(batch)
-        except (BrokenPipeError, ConnectionResetError, EOFError):
-            self._died()
-        self._replies()
 
     def _replies(self, until_synced: int = 0, until_closed: bool = False) -> None:
         """Take in what the child reported (files written, an error, syncs answered, its close),
@@ -212,9 +223,8 @@ class WriterProcess:
     def join(self) -> None:
         """Until every message handed over is written (raises the child's error, if any)."""
         self.check()
-        self._pending.append(("sync",))
         self._syncs += 1
-        self._send()
+        self._publish(("sync",))
         self._replies(until_synced=self._syncs)
         self.check()
 
@@ -233,25 +243,25 @@ class WriterProcess:
         self._ended = True
         if self._proc.poll() is None:
             try:
-                self._send()
-                self._jobs.send(None)
+                self._publish(None)
                 self._replies(until_closed=True)
             except (OSError, EOFError, ValueError, ObjnavError):  # a dead child, or its error, told already
                 pass
         self._jobs.close()
         self._replies_in.close()
         self._ring.close()
+        self._log.close()
         threading.Thread(target=self._proc.wait, name="objnav-writer-reaper", daemon=True).start()
 
 
 def _large(value) -> bool:
-    """An array for the ring rather than the pipe."""
+    """An array for the ring rather than the pickled message."""
     return isinstance(value, np.ndarray) and value.nbytes >= MIN_BYTES and not value.dtype.hasobject
 
 
 def _widen(fd: int) -> None:
-    """A deeper pipe than the 64 kB default (Linux: F_SETPIPE_SZ), so the stepping side does not
-    wait for the child at every few frames; where that is refused, the default."""
+    """A deeper pipe than the 64 kB default (Linux: F_SETPIPE_SZ), for the messages too large for
+    the ring (and every message where stores are not seen in order); where refused, the default."""
     try:
         import fcntl
 

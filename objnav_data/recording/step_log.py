@@ -1,0 +1,130 @@
+"""The writer process's messages in shared memory (`writer_process`, `writer_child`): a log of
+fixed slots that the stepping side fills in order and the child reads in order, with no syscall on
+either side. A single env's step is packed into its slot (`struct`, ~2 us, against ~6 us pickled
+into a pipe with its share of the pipe's writes and replies); any other message is pickled into
+the frame ring and its slot says where; one too large for the ring goes down the pipe, and its slot
+says to read it there. Each side writes one control word: the stepping side the head (slots
+published), the child the tail (slots read).
+
+A message is the child's once its slot is published: the head is stored after the slot's bytes
+(and the frames' before them), and on x86-64 other cores see stores in that order. Elsewhere
+(`ORDERED` false) every message goes down the pipe, whose syscalls order them, and the slots only
+count. Measured against the pipe it replaces (bench/README.md, 2026-12-24): 200 random-policy
+episodes at 224x224, +14.9% against +26.9% over the bare loop (6 pairs alternated)."""
+
+from __future__ import annotations
+
+import math
+import mmap
+import platform
+import struct
+
+import numpy as np
+
+from objnav_data.recording.frame_ring import shared_file
+
+SLOTS = 4096  # messages the child may be behind by (the frame ring, ~55 224x224 frames, fills first)
+SLOT_BYTES = 256
+ORDERED = platform.machine().lower() in ("x86_64", "amd64")  # stores seen in program order (TSO)
+K_STEP, K_PICKLED, K_PIPE = 1, 2, 3
+BREAKDOWN_KEYS = ("slack", "success", "geodesic", "explore", "goal_seen", "intrinsic")
+# kind, episode, action, goal, rgb (offset, end), depth (offset, end; end 0: none), then the StepRecord:
+# step, position, rotation, horizon, last_action_success, target_visible, target_seen, cell, cell_visits,
+# cells_visited, n_grid, path_length, geodesic_distance (NaN: None), reward, reward_breakdown
+STEP = struct.Struct("<BIiqQQQQi3ddd???iiiiddd6d")
+PICKLED = struct.Struct("<BQQQ")  # kind, offset in the frame ring, bytes, ring position after them
+_CONTROL = np.dtype(np.uint64)
+
+
+class _Log:
+    def __init__(self, fd: int | None = None) -> None:
+        if fd is None:
+            self.fd, self._keep = shared_file(SLOTS * SLOT_BYTES)
+        else:
+            self.fd, self._keep = fd, None
+        self._map = mmap.mmap(self.fd, SLOTS * SLOT_BYTES + 64)
+        self._control = np.ndarray(2, _CONTROL, buffer=self._map, offset=SLOTS * SLOT_BYTES)  # head, tail
+
+    def close(self) -> None:
+        del self._control
+        self._map.close()
+        if self._keep is not None:
+            self._keep.close()
+
+
+class LogWriter(_Log):
+    """The stepping side: slots filled and published in order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.head = 0
+
+    @property
+    def full(self) -> bool:
+        return self.head - int(self._control[1]) >= SLOTS
+
+    def step(self, episode: int, action: int, goal: int, rgb, depth, rec) -> None:
+        """A step of one episode: its frames' ring tokens and its `StepRecord` packed into a slot."""
+        x, y, z = rec.position
+        g, b = rec.geodesic_distance, rec.reward_breakdown
+        STEP.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_STEP, episode, action, goal, rgb.offset, rgb.end,
+                       depth.offset if depth is not None else 0, depth.end if depth is not None else 0, rec.step,
+                       x, y, z, rec.rotation, rec.horizon, rec.last_action_success, rec.target_visible,
+                       rec.target_seen, rec.cell, rec.cell_visits, rec.cells_visited, rec.n_grid, rec.path_length,
+                       math.nan if g is None else g, rec.reward, b["slack"], b["success"], b["geodesic"],
+                       b["explore"], b["goal_seen"], b["intrinsic"])
+        self._publish()
+
+    def pickled(self, token) -> None:
+        """A pickled message, placed in the frame ring (`token`: its `RingArray`)."""
+        PICKLED.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_PICKLED, token.offset, token.shape[0], token.end)
+        self._publish()
+
+    def piped(self) -> None:
+        """A message about to go down the pipe: the child reads it there, in its turn."""
+        self._map[self.head % SLOTS * SLOT_BYTES] = K_PIPE
+        self._publish()
+
+    def _publish(self) -> None:
+        self.head += 1
+        self._control[0] = self.head  # after the slot's bytes
+
+
+class LogReader(_Log):
+    """The child's side: the slots published, in order."""
+
+    def __init__(self, fd: int) -> None:
+        super().__init__(fd)
+        self.tail = 0
+
+    @property
+    def published(self) -> int:
+        return int(self._control[0])
+
+    def kind(self) -> int:
+        return self._map[self.tail % SLOTS * SLOT_BYTES] if ORDERED else K_PIPE
+
+    def step(self) -> tuple:
+        return STEP.unpack_from(self._map, self.tail % SLOTS * SLOT_BYTES)
+
+    def pickled(self) -> tuple[int, int, int]:
+        return PICKLED.unpack_from(self._map, self.tail % SLOTS * SLOT_BYTES)[1:]
+
+    def read(self) -> None:
+        """The slot at the tail is done with: the stepping side may fill it again."""
+        self.tail += 1
+        self._control[1] = self.tail
+
+
+def packable(obs: dict, rec, shapes: dict) -> bool:
+    """Whether a step goes packed: the episode's frames as at its start, an int goal, the records'
+    usual fields (no RND inputs), on a CPU whose stores other cores see in order."""
+    return (ORDERED and rec.intrinsic_inputs is None and type(obs.get("goal")) is int and len(obs) == len(shapes) + 1
+            and all(type(v) is np.ndarray and (v.shape, v.dtype.str) == shapes.get(k)
+                    for k, v in obs.items() if k != "goal")
+            and len(rec.reward_breakdown) == len(BREAKDOWN_KEYS))
+
+
+def frame_shapes(obs: dict) -> dict:
+    """The shapes and dtypes of an episode's frames (rgb, depth), from its first observation."""
+    return {k: (v.shape, v.dtype.str) for k, v in obs.items() if k in ("rgb", "depth") and type(v) is np.ndarray}
