@@ -231,6 +231,7 @@ def test_close_returns_once_the_child_has_closed_every_file(tmp_path):
             ep.abort()  # what the process writer's close does with an episode in flight
         else:
             procs[writer] = w._process._proc
+            assert list(w._process._episodes) == [ep.record_id]  # the finished ones are not kept
         w.close()
     episodes = tmp_path / "process" / "episodes"
     whole, parts = sorted(episodes.glob("*.mcap")), sorted(episodes.glob(".*.part"))

@@ -52,12 +52,14 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
         if w.step(action, obs, record, end, policy_out):
             written[record_id] = w.bytes
             del writers[record_id]
+            numbers.pop(number_of.pop(record_id), None)
             if len(written) >= REPORT_EVERY:
                 report()
 
     directory = options = None
     writers: dict[str, EpisodeWriter] = {}
-    numbers: dict[int, tuple[str, dict]] = {}  # an episode's number in the log -> its record id, frames' shapes
+    numbers: dict[int, tuple[str, dict]] = {}  # an episode in flight's number -> its record id, frames' shapes
+    number_of: dict[str, int] = {}  # and back
     written: dict[str, int] = {}  # files finished and not reported yet: record id -> bytes
     sent: dict[int, object] = {}  # token -> what was sent once (grids, configs)
     scene_headers: dict = {}
@@ -106,7 +108,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
                     advance(record_id, int(actions[i]), batch_row(obs, i), records[i], ends[i], batch_row(policy, i))
             elif kind == "begin":
                 _, record_id, number, fields, grid, config, obs, first, policy, seed = message
-                numbers[number] = (record_id, frame_shapes(obs))
+                numbers[number], number_of[record_id] = (record_id, frame_shapes(obs)), number
                 episode, difficulty, horizon, noise_seed, targets = fields
                 start = EpisodeStart(episode=episode, difficulty=difficulty, start_horizon=horizon,
                                      noise_seed=noise_seed, grid=_known(sent, grid), targets=targets,
@@ -115,6 +117,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
                                                    seed, scene_headers)
             elif kind == "abort":
                 w = writers.pop(message[1], None)
+                numbers.pop(number_of.pop(message[1], -1), None)
                 if w is not None:
                     w.abort()
         except BaseException as exc:  # reported; later work stops, as the writer thread's does

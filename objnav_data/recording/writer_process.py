@@ -63,7 +63,8 @@ class WriterProcess:
         os.close(replies_out)
         self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
         self._sent: dict[int, object] = {}  # id -> what `_once` has sent
-        self._episodes: dict[str, tuple[int, dict]] = {}  # record id -> (its number in the log, its frames' shapes)
+        self._episodes: dict[str, tuple[int, dict]] = {}  # record id in flight -> (its number, its frames' shapes)
+        self._begun = 0  # episodes begun: the next one's number in the log
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self._error: BaseException | None = None
         self._syncs = self._synced = 0  # syncs asked for, and answered
@@ -84,7 +85,7 @@ class WriterProcess:
     def begin(self, record_id: str, start, obs: dict, first, policy: str, seed: int) -> None:
         """The episode's start goes as its fields, its grid and config as tokens (each sent once):
         pickled whole, an EpisodeStart cost ~40 us, most of it the config."""
-        number = len(self._episodes)
+        number, self._begun = self._begun, self._begun + 1
         self._episodes[record_id] = (number, frame_shapes(obs))
         fields = (start.episode, start.difficulty, start.start_horizon, start.noise_seed, start.targets)
         self._put(("begin", record_id, number, fields, self._once(start.grid), self._once(start.config), obs, first,
@@ -108,15 +109,21 @@ class WriterProcess:
             self._log.step(number, action, obs["goal"], rgb, depth, record)
             return
         self._put(("step", record_id, action, obs, record, end, policy_out))
+        if end is not None:
+            del self._episodes[record_id]
 
     def step_all(self, record_ids: list[str], actions, obs: dict, records: list, ends: list,
                  policy: dict | None) -> None:
         """One step of several episodes in one message: their observations and policy outputs as
         arrays with a row each (pickled once, not once an episode)."""
         self._put(("step_all", record_ids, actions, obs, records, ends, policy))
+        for record_id, end in zip(record_ids, ends):
+            if end is not None:
+                self._episodes.pop(record_id, None)
 
     def abort(self, record_id: str) -> None:
         self._put(("abort", record_id))
+        self._episodes.pop(record_id, None)
 
     def _put(self, message: tuple) -> None:
         self.check()
