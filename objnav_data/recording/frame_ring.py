@@ -142,13 +142,13 @@ class RingReader:
     def take(self, token: RingArray) -> np.ndarray:
         """The array `token` stands for, copied out of the ring (and its room given back)."""
         out = self._view(token).copy()
-        self._read(token.end)
+        self.release(token.end)
         return out
 
     def take_rows(self, token: RingRows) -> np.ndarray:
         """The array placed row by row, its rows stacked (one copy)."""
         out = np.stack([self._view(row) for row in token.rows])
-        self._read(token.rows[-1].end)
+        self.release(token.rows[-1].end)
         return out
 
     def bytes_at(self, offset: int, n: int) -> bytes:
@@ -157,10 +157,7 @@ class RingReader:
         return self._map[offset:offset + n]
 
     def release(self, end: int) -> None:
-        """Give back the ring up to position `end`."""
-        self._read(end)
-
-    def _read(self, end: int) -> None:
+        """Give back the ring up to position `end` (after what is before it was copied out)."""
         if end > self._control[0]:  # the copy is made before its room is given back
             self._control[0] = end
 
@@ -172,9 +169,10 @@ class RingReader:
         del self._control
         self._map.close()
 
-    def restore(self, message: tuple) -> tuple:
-        """`message` with every `RingArray` (`RingRows`) in its dicts replaced by the array it stands for."""
-        if not any(type(part) is dict for part in message):
+    def restore(self, message: tuple | None) -> tuple | None:
+        """`message` with every `RingArray` (`RingRows`) in its dicts replaced by the array it stands
+        for (None, the writer's close, as it is)."""
+        if message is None or not any(type(part) is dict for part in message):
             return message
         return tuple({k: self._array(v) for k, v in part.items()} if type(part) is dict else part for part in message)
 

@@ -9,25 +9,28 @@ published), the child the tail (slots read).
 A message is the child's once its slot is published: the head is stored after the slot's bytes
 (and the frames' before them), and on x86-64 other cores see stores in that order. Elsewhere
 (`ORDERED` false) every message goes down the pipe, whose syscalls order them, and the slots only
-count. Measured against the pipe it replaces (bench/README.md, 2026-12-24): 200 random-policy
-episodes at 224x224, +14.9% against +26.9% over the bare loop (6 pairs alternated)."""
+count. Measured (bench/README.md, 2026-12-24; 200 random-policy episodes at 224x224, 6 pairs
+alternated): a prototype +14.9% over the bare loop against the pipe's +26.9%; the commit +17.9%
+against the writer thread's +30.1%."""
 
 from __future__ import annotations
 
 import math
 import mmap
+import operator
 import platform
 import struct
 
 import numpy as np
 
-from objnav_data.recording.frame_ring import shared_file
+from objnav_data.env.rewards import BREAKDOWN_KEYS
+from objnav_data.recording.frame_ring import ring_bytes, shared_file
 
 SLOTS = 4096  # messages the child may be behind by (the frame ring, ~55 224x224 frames, fills first)
 SLOT_BYTES = 256
 ORDERED = platform.machine().lower() in ("x86_64", "amd64")  # stores seen in program order (TSO)
 K_STEP, K_PICKLED, K_PIPE = 1, 2, 3
-BREAKDOWN_KEYS = ("slack", "success", "geodesic", "explore", "goal_seen", "intrinsic")
+_BREAKDOWN = operator.itemgetter(*BREAKDOWN_KEYS)  # a StepRecord's reward_breakdown, in STEP's order
 # kind, episode, action, goal, rgb (offset, end), depth (offset, end; end 0: none), then the StepRecord:
 # step, position, rotation, horizon, last_action_success, target_visible, target_seen, cell, cell_visits,
 # cells_visited, n_grid, path_length, geodesic_distance (NaN: None), reward, reward_breakdown
@@ -71,8 +74,7 @@ class LogWriter(_Log):
                        depth.offset if depth is not None else 0, depth.end if depth is not None else 0, rec.step,
                        x, y, z, rec.rotation, rec.horizon, rec.last_action_success, rec.target_visible,
                        rec.target_seen, rec.cell, rec.cell_visits, rec.cells_visited, rec.n_grid, rec.path_length,
-                       math.nan if g is None else g, rec.reward, b["slack"], b["success"], b["geodesic"],
-                       b["explore"], b["goal_seen"], b["intrinsic"])
+                       math.nan if g is None else g, rec.reward, *_BREAKDOWN(b))
         self._publish()
 
     def pickled(self, token) -> None:
@@ -116,15 +118,24 @@ class LogReader(_Log):
         self._control[1] = self.tail
 
 
-def packable(obs: dict, rec, shapes: dict) -> bool:
-    """Whether a step goes packed: the episode's frames as at its start, an int goal, the records'
-    usual fields (no RND inputs), on a CPU whose stores other cores see in order."""
-    return (ORDERED and rec.intrinsic_inputs is None and type(obs.get("goal")) is int and len(obs) == len(shapes) + 1
+def packable(obs: dict, rec, shapes: dict | None) -> bool:
+    """Whether a step goes packed: its episode's frames packable (`packed_frames`) and as at its
+    start, an int goal, the records' usual fields (no RND inputs)."""
+    return (shapes is not None and rec.intrinsic_inputs is None and type(obs.get("goal")) is int
+            and len(obs) == len(shapes) + 1 and len(rec.reward_breakdown) == len(BREAKDOWN_KEYS)
             and all(type(v) is np.ndarray and (v.shape, v.dtype.str) == shapes.get(k)
-                    for k, v in obs.items() if k != "goal")
-            and len(rec.reward_breakdown) == len(BREAKDOWN_KEYS))
+                    for k, v in obs.items() if k != "goal"))
 
 
 def frame_shapes(obs: dict) -> dict:
     """The shapes and dtypes of an episode's frames (rgb, depth), from its first observation."""
     return {k: (v.shape, v.dtype.str) for k, v in obs.items() if k in ("rgb", "depth") and type(v) is np.ndarray}
+
+
+def packed_frames(obs: dict, capacity: int) -> dict | None:
+    """An episode's `frame_shapes` if its steps can go packed, decided once at its start: on a CPU
+    whose stores other cores see in order, an rgb frame, each frame within a quarter of the ring
+    (`capacity`); else None."""
+    shapes = frame_shapes(obs)
+    fits = all(ring_bytes(obs[k]) * 4 <= capacity for k in shapes)
+    return shapes if ORDERED and "rgb" in shapes and fits else None

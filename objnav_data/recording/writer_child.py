@@ -48,18 +48,16 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
 
     def advance(record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
         """One step of an episode; a finished file's size is reported later, with others."""
-        w = writers[record_id]
+        w, number = writers[record_id]
         if w.step(action, obs, record, end, policy_out):
             written[record_id] = w.bytes
-            del writers[record_id]
-            numbers.pop(number_of.pop(record_id), None)
+            del writers[record_id], numbers[number]
             if len(written) >= REPORT_EVERY:
                 report()
 
     directory = options = None
-    writers: dict[str, EpisodeWriter] = {}
-    numbers: dict[int, tuple[str, dict]] = {}  # an episode in flight's number -> its record id, frames' shapes
-    number_of: dict[str, int] = {}  # and back
+    writers: dict[str, tuple[EpisodeWriter, int]] = {}  # record id in flight -> its writer, its number in the log
+    numbers: dict[int, tuple[str, dict]] = {}  # its number -> its record id, its frames' shapes (packed steps)
     written: dict[str, int] = {}  # files finished and not reported yet: record id -> bytes
     sent: dict[int, object] = {}  # token -> what was sent once (grids, configs)
     scene_headers: dict = {}
@@ -79,11 +77,11 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
             message = _step(log.step(), numbers, ring)
         elif kind == K_PICKLED:
             offset, n, end = log.pickled()
-            message = _restored(ring, pickle.loads(ring.bytes_at(offset, n)))
+            message = ring.restore(pickle.loads(ring.bytes_at(offset, n)))
             ring.release(end)  # after the message's frames were taken out
         else:  # down the pipe, in its turn
             try:
-                message = _restored(ring, pickle.loads(jobs.recv_bytes()))
+                message = ring.restore(pickle.loads(jobs.recv_bytes()))
             except (EOFError, OSError):  # the parent died sending it: nothing after it was published
                 break
         log.read()
@@ -108,31 +106,25 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
                     advance(record_id, int(actions[i]), batch_row(obs, i), records[i], ends[i], batch_row(policy, i))
             elif kind == "begin":
                 _, record_id, number, fields, grid, config, obs, first, policy, seed = message
-                numbers[number], number_of[record_id] = (record_id, frame_shapes(obs)), number
+                numbers[number] = (record_id, frame_shapes(obs))
                 episode, difficulty, horizon, noise_seed, targets = fields
                 start = EpisodeStart(episode=episode, difficulty=difficulty, start_horizon=horizon,
                                      noise_seed=noise_seed, grid=_known(sent, grid), targets=targets,
                                      config=_known(sent, config))
-                writers[record_id] = EpisodeWriter(directory, record_id, start, obs, first, policy, options,
-                                                   seed, scene_headers)
-            elif kind == "abort":
-                w = writers.pop(message[1], None)
-                numbers.pop(number_of.pop(message[1], -1), None)
-                if w is not None:
-                    w.abort()
+                writers[record_id] = (EpisodeWriter(directory, record_id, start, obs, first, policy, options,
+                                                    seed, scene_headers), number)
+            elif kind == "abort" and message[1] in writers:
+                w, number = writers.pop(message[1])
+                del numbers[number]
+                w.abort()
         except BaseException as exc:  # reported; later work stops, as the writer thread's does
             error = exc
             say(("error", _picklable(exc)))
     report()
-    for w in writers.values():  # episodes in flight stay as readable .part files
+    for w, _ in writers.values():  # episodes in flight stay as readable .part files
         w.abort()
     say(("closed", None))  # the parent returns from its close on this, not on the exit
     replies.close()
-
-
-def _restored(ring: RingReader, message):
-    """A pickled message with its frames taken out of the ring (None, the close, as it is)."""
-    return message if message is None else ring.restore(message)
 
 
 def _step(values: tuple, numbers: dict, ring: RingReader) -> tuple:

@@ -29,7 +29,7 @@ import numpy as np
 
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
-from objnav_data.recording.step_log import ORDERED, LogWriter, frame_shapes, packable
+from objnav_data.recording.step_log import ORDERED, LogWriter, packable, packed_frames
 from objnav_data.recording.writer_thread import owned_array
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
@@ -63,7 +63,7 @@ class WriterProcess:
         os.close(replies_out)
         self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
         self._sent: dict[int, object] = {}  # id -> what `_once` has sent
-        self._episodes: dict[str, tuple[int, dict]] = {}  # record id in flight -> (its number, its frames' shapes)
+        self._episodes: dict[str, tuple[int, dict | None]] = {}  # record id in flight -> its number, `packed_frames`
         self._begun = 0  # episodes begun: the next one's number in the log
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self._error: BaseException | None = None
@@ -86,7 +86,7 @@ class WriterProcess:
         """The episode's start goes as its fields, its grid and config as tokens (each sent once):
         pickled whole, an EpisodeStart cost ~40 us, most of it the config."""
         number, self._begun = self._begun, self._begun + 1
-        self._episodes[record_id] = (number, frame_shapes(obs))
+        self._episodes[record_id] = (number, packed_frames(obs, self._ring.capacity))
         fields = (start.episode, start.difficulty, start.start_horizon, start.noise_seed, start.targets)
         self._put(("begin", record_id, number, fields, self._once(start.grid), self._once(start.config), obs, first,
                    policy, seed))
@@ -95,16 +95,11 @@ class WriterProcess:
         """A step of one episode. In the common case (its frames as at the start, within a quarter
         of the ring each; no end, policy outputs or RND inputs) its frames go into the ring and the
         rest is packed into a slot of the log (`step_log`); otherwise the message is pickled."""
-        if self._error is not None:
-            raise self._error
-        if self._ring.replies > self._heard:
-            self._replies()
+        self._take_in()
         number, shapes = self._episodes[record_id]
-        ring = self._ring
-        if (end is None and policy_out is None and packable(obs, record, shapes)
-                and all(ring_bytes(obs[k]) * 4 <= ring.capacity for k in shapes)):
-            rgb = self._place(ring, obs["rgb"])
-            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
+        if end is None and policy_out is None and packable(obs, record, shapes):
+            rgb = self._place(self._ring, obs["rgb"])
+            depth = self._place(self._ring, obs["depth"]) if "depth" in shapes else None
             self._wait_for_log()
             self._log.step(number, action, obs["goal"], rgb, depth, record)
             return
@@ -126,10 +121,14 @@ class WriterProcess:
         self._episodes.pop(record_id, None)
 
     def _put(self, message: tuple) -> None:
+        self._take_in()
+        self._publish(self._own(message))
+
+    def _take_in(self) -> None:
+        """Before a message: the child's error raised, its replies read if its count says there are."""
         self.check()
         if self._ring.replies > self._heard:
             self._replies()
-        self._publish(self._own(message))
 
     def _publish(self, message) -> None:
         """`message` pickled into the ring behind its frames and its slot published; down the pipe
