@@ -68,6 +68,16 @@ def _finished_row(out: Path, seq: int) -> dict | None:
     return None
 
 
+def _whole_rows(out: Path, taken: dict[int, dict]) -> dict[int, dict]:
+    """Index rows of the whole episode files whose rows the driver has not taken, by sequence number."""
+    found = {}
+    for path in (out / "episodes").glob("*.mcap"):
+        seq = int(path.name.split("_", 1)[0])
+        if seq not in taken and (row := _finished_row(out, seq)) is not None:
+            found[seq] = row
+    return found
+
+
 def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progress, log) -> tuple[list[dict], dict]:
     """The index rows of every planned episode, recorded by `config.workers` actors; and per node
     (episodes, steps, seconds spent in episodes)."""
@@ -141,16 +151,19 @@ def record_on_ray(config, env_cfg: EnvConfig, plan: list[tuple[int, int]], progr
                 take(job[0], row, node, seconds)
             for a in list(load):
                 feed(a)
-    except KeyboardInterrupt:  # no more episodes handed out; those in flight (and queued: IN_FLIGHT) end, kept
+    except KeyboardInterrupt:  # no more episodes handed out; those handed out end, and are kept
         log("interrupted: waiting for the episodes in flight to end (Ctrl-C again: stop now, they are cut)")
         try:
-            for ref, (actor, job) in list(inflight.items()):
+            # an actor runs its calls in order: one more returns once every episode handed to it has
+            # ended, those the interrupt caught between their hand-out and their bookkeeping too
+            for ref in [a.node_id.remote() for a in load]:
                 try:
-                    take(job[0], *ray.get(ref))
-                except Exception:  # lost with its actor: its file stays a .part for repair
-                    continue
+                    ray.get(ref)
+                except lost:  # the actor is gone: its cut episode stays a .part for repair
+                    pass
         except KeyboardInterrupt:
             pass
+        rows.update(_whole_rows(Path(config.out), rows))
         raise RayRecordingInterrupted([rows[seq] for seq, _ in plan if seq in rows]) from None
     finally:
         kill_actors(list(load))
