@@ -86,19 +86,62 @@ def test_same_files_as_the_inline_writer(tmp_path, monkeypatch, size, ring, dept
 
 @pytest.mark.parametrize("size, depth", [(SIZE, False), (64, True)])
 def test_steps_packed_into_the_log_write_what_the_inline_writer_writes(tmp_path, monkeypatch, size, depth):
-    """Without policy outputs a single env's steps go packed into the shared log (`step_log`), not
-    pickled: the files decode to the inline writer's, every field of every step, frames and depth."""
+    """Without policy outputs a single env's begins and steps, ends included, go packed into the
+    shared log (`step_log`), not pickled: the files decode to the inline writer's, every field of
+    every step, frames and depth."""
     from objnav_data.recording import step_log
 
-    packed = []
-    real = step_log.LogWriter.step
-    monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (packed.append(a[0]), real(self, *a))[1])
+    packed, begun = [], []
+    step, begin = step_log.LogWriter.step, step_log.LogWriter.begin
+    monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (packed.append(a[-1]), step(self, *a))[1])
+    monkeypatch.setattr(step_log.LogWriter, "begin", lambda self, *a: (begun.append(a[0]), begin(self, *a))[1])
     record_random(tmp_path / "process", "process", size=size, depth=depth, policy_out=False)
     record_random(tmp_path / "inline", "inline", size=size, depth=depth, policy_out=False)
     steps = Recording(tmp_path / "inline").index.column("steps").to_pylist()
-    assert len(packed) == (sum(steps) - len(steps) if step_log.ORDERED else 0)  # every step but each episode's last
+    assert len(packed) == (sum(steps) if step_log.ORDERED else 0)
+    assert sum(bool(end) for end in packed) == (len(steps) if step_log.ORDERED else 0)  # each episode's end
+    assert begun == (list(range(len(steps))) if step_log.ORDERED else [])
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
     assert data_main(["verify", str(tmp_path / "process")]) == 0
+
+
+def test_numpy_numbers_in_the_records_reach_the_file_as_the_inline_writer_writes_them(tmp_path, monkeypatch):
+    """An episode whose records hold numpy numbers (a dataset's, a reward's) goes packed as any: the
+    files are the inline writer's."""
+    import dataclasses
+
+    from objnav_data.env import objectnav_env
+
+    real_reset, real_end = objectnav_env.ObjectNavEnv.reset, objectnav_env.EpisodeEnd
+
+    def reset(self, **kw):
+        obs, info = real_reset(self, **kw)
+        start = info["episode_start"]
+        start.episode = dataclasses.replace(start.episode,
+                                            initial_orientation=np.float64(start.episode.initial_orientation))
+        return obs, info
+    monkeypatch.setattr(objectnav_env.ObjectNavEnv, "reset", reset)
+    monkeypatch.setattr(objectnav_env, "EpisodeEnd", lambda **kw: real_end(**{**kw, "spl": np.float32(kw["spl"])}))
+    record_random(tmp_path / "process", "process", policy_out=False)
+    record_random(tmp_path / "inline", "inline", policy_out=False)
+    assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
+
+
+def test_an_end_too_long_for_its_slot_goes_pickled(tmp_path, monkeypatch):
+    """An EpisodeEnd whose fields do not fit after its step in the slot (a long `ended_by`) goes in a
+    pickled message; the files are the inline writer's."""
+    from objnav_data.env import objectnav_env
+    from objnav_data.recording import step_log
+
+    real_end = objectnav_env.EpisodeEnd
+    monkeypatch.setattr(objectnav_env, "EpisodeEnd", lambda **kw: real_end(**{**kw, "ended_by": kw["ended_by"] * 20}))
+    ends = []
+    step = step_log.LogWriter.step
+    monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (ends.append(a[-1]), step(self, *a))[1])
+    record_random(tmp_path / "process", "process", policy_out=False)
+    record_random(tmp_path / "inline", "inline", policy_out=False)
+    assert ends and not any(ends) if step_log.ORDERED else not ends
+    assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
 
 
 def test_a_frame_larger_than_the_ring_and_the_pipes_buffer_goes_whole(tmp_path, monkeypatch):
@@ -304,17 +347,21 @@ def test_a_sync_answered_while_sending_still_counts(tmp_path):
     env.close()
 
 
-def test_the_periodic_index_lists_only_files_the_child_has_written(tmp_path):
-    """With a writer process the periodic index does not wait for the child: it lists the
-    finished episodes whose files the child has reported written, each with its size, and the
-    next index or the close takes the rest."""
+def test_the_child_writes_the_index_after_the_files_of_its_rows(tmp_path, monkeypatch):
+    """With a writer process the child writes the periodic index, once the files of its rows are
+    whole (each row with its file's size), and the final one at the close: the stepping side
+    builds no Arrow table and writes no parquet (that cost a recording of short 224x224 episodes
+    ~5 us a step)."""
     import pyarrow.parquet as pq
 
+    from objnav_data.recording import schema
+
+    monkeypatch.setattr(schema.IndexFile, "write", lambda self: pytest.fail("the stepping side wrote the index"))
     env = make_env(split="val", procedural_scenes=1, episodes_per_scene=8, width=64, height=64, max_steps=6,
                    order="sequential")
     out = tmp_path / "rec"
     w = RecordingWriter(out, RecorderOptions(writer="process"), meta={"test": True}, index_every=2)
-    seen = []
+    finished = []
     for k in range(10):
         obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
         ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=k)
@@ -322,17 +369,16 @@ def test_the_periodic_index_lists_only_files_the_child_has_written(tmp_path):
         while not done:
             obs, _, term, trunc, info = env.step(k % 3)
             done = ep.step(k % 3, obs, info["record"], info.get("episode_end"))
-        w.finished(ep)
-        if k == 5:
-            w.drain()  # the first six are written by now: the index after the next episode has them
+        finished.append(w.finished(ep)["record_id"])
         if k % 2 == 1:
+            w.drain()  # what the child was handed is done: the index of every second episode among it
             rows = pq.read_table(out / "index.parquet").to_pylist()
+            assert [r["record_id"] for r in rows] == finished
             assert all((out / r["file"]).stat().st_size == r["bytes"] for r in rows)
-            seen.append(len(rows))
-    assert seen[3] >= 6 and seen == sorted(seen)
-    w.close()
+    assert w.close() == out / "index.parquet"
     rows = Recording(out).index.to_pylist()
     assert len(rows) == 10 and all((out / r["file"]).stat().st_size == r["bytes"] for r in rows)
+    assert w.bytes == sum(r["bytes"] for r in rows)
     env.close()
 
 

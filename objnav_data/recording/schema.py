@@ -191,6 +191,10 @@ class IndexFile:
         self._table: pa.Table | None = None  # the rows added so far, sorted by record id
 
     @property
+    def path(self) -> Path:
+        return self.directory / "index.parquet"
+
+    @property
     def num_rows(self) -> int:
         return 0 if self._table is None else self._table.num_rows
 
@@ -208,7 +212,7 @@ class IndexFile:
     def write(self) -> Path:
         """`index.parquet` of the rows added, replaced atomically."""
         table = self._table if self._table is not None else index_table([], recording_id_of(self.directory))
-        path = self.directory / "index.parquet"
+        path = self.path
         tmp = path.with_name(".index.parquet.tmp")
         pq.write_table(table, tmp)
         os.replace(tmp, path)

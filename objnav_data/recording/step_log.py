@@ -1,9 +1,13 @@
 """The writer process's messages in shared memory (`writer_process`, `writer_child`): a log of
 fixed slots that the stepping side fills in order and the child reads in order, with no syscall on
 either side. A single env's step is packed into its slot (`struct`, ~2 us, against ~6 us pickled
-into a pipe with its share of the pipe's writes and replies); any other message is pickled into
-the frame ring and its slot says where; one too large for the ring goes down the pipe, and its slot
-says to read it there. Each side writes one control word: the stepping side the head (slots
+into a pipe with its share of the pipe's writes and replies), an episode's end with it (its
+`EpisodeEnd`'s fields after the step); an episode's begin is a slot that points at its frames and
+at its fields in the frame ring. Those fields are pickled as tuples of plain values: between env
+steps, 12 us for a begin's against 45 for the records themselves, whose dataclass reducers run
+Python (marshal was no faster, and writes a numpy number as bytes without a word). Any other
+message is pickled into the frame ring and its slot says where; one too large for the ring goes
+down the pipe, and its slot says to read it there. Each side writes one control word: the stepping side the head (slots
 published), the child the tail (slots read).
 
 A message is the child's once its slot is published: the head is stored after the slot's bytes
@@ -18,24 +22,35 @@ from __future__ import annotations
 import math
 import mmap
 import operator
+import pickle
 import platform
 import struct
 
 import numpy as np
 
+from objnav_data.dataset.episodes import Episode
+from objnav_data.env.records import EpisodeEnd, EpisodeStart, StepRecord, TargetObject
 from objnav_data.env.rewards import BREAKDOWN_KEYS
 from objnav_data.recording.frame_ring import ring_bytes, shared_file
 
 SLOTS = 4096  # messages the child may be behind by (the frame ring, ~55 224x224 frames, fills first)
 SLOT_BYTES = 256
 ORDERED = platform.machine().lower() in ("x86_64", "amd64")  # stores seen in program order (TSO)
-K_STEP, K_PICKLED, K_PIPE = 1, 2, 3
+K_STEP, K_PICKLED, K_PIPE, K_BEGIN = 1, 2, 3, 4
 _BREAKDOWN = operator.itemgetter(*BREAKDOWN_KEYS)  # a StepRecord's reward_breakdown, in STEP's order
 # kind, episode, action, goal, rgb (offset, end), depth (offset, end; end 0: none), then the StepRecord:
 # step, position, rotation, horizon, last_action_success, target_visible, target_seen, cell, cell_visits,
-# cells_visited, n_grid, path_length, geodesic_distance (NaN: None), reward, reward_breakdown
-STEP = struct.Struct("<BIiqQQQQi3ddd???iiiiddd6d")
+# cells_visited, n_grid, path_length, geodesic_distance (NaN: None), reward, reward_breakdown; then the
+# bytes of the episode's end that follow in the slot (0: not its end)
+STEP = struct.Struct("<BIiqQQQQi3ddd???iiiiddd6dB")
+END_BYTES = SLOT_BYTES - STEP.size  # room for an EpisodeEnd's `end_fields`
 PICKLED = struct.Struct("<BQQQ")  # kind, offset in the frame ring, bytes, ring position after them
+# kind, episode, rgb (offset, end), depth (offset, end; end 0: none), its fields (offset in the ring,
+# bytes, ring position after them)
+BEGIN = struct.Struct("<BIQQQQQQQ")
+_EPISODE = operator.attrgetter(*Episode.__slots__)
+_RECORD = operator.attrgetter(*StepRecord.__slots__)
+_END = operator.attrgetter(*EpisodeEnd.__slots__)
 _CONTROL = np.dtype(np.uint64)
 
 
@@ -66,15 +81,26 @@ class LogWriter(_Log):
     def full(self) -> bool:
         return self.head - int(self._control[1]) >= SLOTS
 
-    def step(self, episode: int, action: int, goal: int, rgb, depth, rec) -> None:
-        """A step of one episode: its frames' ring tokens and its `StepRecord` packed into a slot."""
+    def step(self, episode: int, action: int, goal: int, rgb, depth, rec, end: bytes = b"") -> None:
+        """A step of one episode: its frames' ring tokens and its `StepRecord` packed into a slot,
+        and at its end the `end_fields` of its EpisodeEnd."""
         x, y, z = rec.position
         g, b = rec.geodesic_distance, rec.reward_breakdown
-        STEP.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_STEP, episode, action, goal, rgb.offset, rgb.end,
+        at = self.head % SLOTS * SLOT_BYTES
+        STEP.pack_into(self._map, at, K_STEP, episode, action, goal, rgb.offset, rgb.end,
                        depth.offset if depth is not None else 0, depth.end if depth is not None else 0, rec.step,
                        x, y, z, rec.rotation, rec.horizon, rec.last_action_success, rec.target_visible,
                        rec.target_seen, rec.cell, rec.cell_visits, rec.cells_visited, rec.n_grid, rec.path_length,
-                       math.nan if g is None else g, rec.reward, *_BREAKDOWN(b))
+                       math.nan if g is None else g, rec.reward, *_BREAKDOWN(b), len(end))
+        if end:
+            self._map[at + STEP.size:at + STEP.size + len(end)] = end
+        self._publish()
+
+    def begin(self, episode: int, rgb, depth, fields) -> None:
+        """An episode's begin: its first frames' ring tokens and that of its `begin_fields`."""
+        BEGIN.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_BEGIN, episode, rgb.offset, rgb.end,
+                        depth.offset if depth is not None else 0, depth.end if depth is not None else 0,
+                        fields.offset, fields.shape[0], fields.end)
         self._publish()
 
     def pickled(self, token) -> None:
@@ -106,8 +132,15 @@ class LogReader(_Log):
     def kind(self) -> int:
         return self._map[self.tail % SLOTS * SLOT_BYTES] if ORDERED else K_PIPE
 
-    def step(self) -> tuple:
-        return STEP.unpack_from(self._map, self.tail % SLOTS * SLOT_BYTES)
+    def step(self) -> tuple[tuple, bytes]:
+        """The packed step's values (STEP's, but the last) and its end's bytes (b"": none)."""
+        at = self.tail % SLOTS * SLOT_BYTES
+        values = STEP.unpack_from(self._map, at)
+        n = values[-1]
+        return values[:-1], self._map[at + STEP.size:at + STEP.size + n] if n else b""
+
+    def begin(self) -> tuple:
+        return BEGIN.unpack_from(self._map, self.tail % SLOTS * SLOT_BYTES)
 
     def pickled(self) -> tuple[int, int, int]:
         return PICKLED.unpack_from(self._map, self.tail % SLOTS * SLOT_BYTES)[1:]
@@ -139,3 +172,32 @@ def packed_frames(obs: dict, capacity: int) -> dict | None:
     shapes = frame_shapes(obs)
     fits = all(ring_bytes(obs[k]) * 4 <= capacity for k in shapes)
     return shapes if ORDERED and "rgb" in shapes and fits else None
+
+
+def begin_fields(record_id: str, start: EpisodeStart, grid: int, config: int, shapes: dict, goal: int,
+                 first: StepRecord, policy: str, seed: int) -> bytes:
+    """An episode's begin but its frames, as a tuple of plain values pickled (its grid and config
+    as the keys they were sent under)."""
+    return pickle.dumps((record_id, _EPISODE(start.episode), start.difficulty, start.start_horizon, start.noise_seed,
+                         tuple((t.object_id, t.object_type, t.position) for t in start.targets), grid, config, shapes,
+                         goal, _RECORD(first), policy, seed), protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def read_begin(fields: bytes) -> tuple:
+    """`begin_fields` back as (record id, EpisodeStart with the keys of its grid and config in
+    their place, frame shapes, goal, first StepRecord, policy, seed)."""
+    record_id, episode, difficulty, horizon, noise_seed, targets, grid, config, shapes, goal, first, policy, seed = \
+        pickle.loads(fields)
+    start = EpisodeStart(episode=Episode(*episode), difficulty=difficulty, start_horizon=horizon, noise_seed=noise_seed,
+                         grid=grid, targets=tuple(TargetObject(*t) for t in targets), config=config)
+    return record_id, start, shapes, goal, StepRecord(*first), policy, seed
+
+
+def end_fields(end: EpisodeEnd) -> bytes | None:
+    """An EpisodeEnd's fields pickled for its step's slot; None when they do not fit."""
+    data = pickle.dumps(_END(end), protocol=pickle.HIGHEST_PROTOCOL)
+    return data if len(data) <= END_BYTES else None
+
+
+def read_end(data: bytes) -> EpisodeEnd:
+    return EpisodeEnd(*pickle.loads(data))

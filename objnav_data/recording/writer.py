@@ -521,6 +521,7 @@ class RecordingWriter:
         self._open: dict[str, object] = {}  # record id -> episode begun and not `finished()` yet
         self._thread: WriterThread | None = None  # started by the first episode that wants it
         self._process: WriterProcess | None = None  # likewise
+        self._process_bytes: int | None = None  # what its files took, once it has ended
         self._seq = 0
         self._scene_headers: dict = {}  # EpisodeWriter._scene_parts', for this recording's episodes
         if meta is not None:  # the recording keeps its id when its owner comes back (a resumed training run)
@@ -544,7 +545,7 @@ class RecordingWriter:
         """The episode's writer of the kind `options.writer` names."""
         if self.options.writer == "process":
             if self._process is None:
-                self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd)
+                self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd, self.index_every > 0)
             return ProcessEpisode(self._process, record_id, start, obs, first, policy, seed)
         if self._thread is None and self.options.writer == "thread":
             self._thread = WriterThread()
@@ -578,8 +579,9 @@ class RecordingWriter:
         # every index_every episodes, then every tenth more: a rewrite costs O(rows), so O(1) an episode
         if self.index_every and self.episodes - self._indexed >= max(self.index_every, self._indexed // 10):
             self._indexed = self.episodes
-            if self._process is not None:  # the files the child has reported written: no waiting for it
-                self._index_written()
+            if self._process is not None:  # written by the child, after the episodes' files: no waiting for it
+                new, self._new = self._new, []
+                self._process.index(new)
             elif self._thread is None:  # inline
                 self.drain()
                 self._index_new()
@@ -615,18 +617,6 @@ class RecordingWriter:
                 del self._open[record_id]
         return rows
 
-    def _index_written(self) -> None:
-        """The index with every finished episode whose file is written by now (a writer process's
-        reports); the rest wait for the next index. Waiting for the child here stalled a recording
-        of short 224x224 episodes for 10-25 ms at each periodic index."""
-        self._process.check()
-        _fill_bytes(self._writing)
-        self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]
-        written = [row for row in self._new if row["bytes"] is not None]
-        self._new = [row for row in self._new if row["bytes"] is None]
-        self._index.add(written)
-        self._index.write()
-
     def _index_new(self) -> Path:
         """The index with every finished episode (after `drain()`: their files written)."""
         new, self._new = self._new, []
@@ -635,7 +625,9 @@ class RecordingWriter:
 
     @property
     def bytes(self) -> int:
-        """Bytes of the episode files written so far."""
+        """Bytes of the episode files written so far (with a writer process: as it has reported them)."""
+        if self._process is not None or self._process_bytes is not None:
+            return self._process.bytes if self._process is not None else self._process_bytes
         return self._index.bytes + sum(r["bytes"] or 0 for r in self._new)
 
     def drain(self, last: bool = False) -> None:
@@ -652,9 +644,15 @@ class RecordingWriter:
         _fill_bytes(writing)
 
     def close(self) -> Path:
+        """Every episode handed over written, then the index (with a writer process, the child
+        writes it as the last of its work)."""
         try:
+            child = self._process is not None
+            if child:
+                new, self._new = self._new, []
+                self._process.index(new)
             self.drain(last=True)
-            return self._index_new()
+            return self._index.path if child else self._index_new()
         finally:
             self.shutdown()
 
@@ -665,7 +663,7 @@ class RecordingWriter:
             self._thread = None
         if self._process is not None:
             self._process.close()
-            self._process = None
+            self._process_bytes, self._process = self._process.bytes, None
         self.release()
 
     def lock_fileno(self) -> int | None:

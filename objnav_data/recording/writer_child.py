@@ -20,10 +20,12 @@ import time
 from multiprocessing.connection import Connection
 from pathlib import Path
 
-from objnav_data.env.records import EpisodeStart, StepRecord
+from objnav_data.env.records import StepRecord
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.frame_ring import RingArray, RingReader
-from objnav_data.recording.step_log import BREAKDOWN_KEYS, K_PICKLED, K_STEP, LogReader, frame_shapes
+from objnav_data.recording.schema import IndexFile, index_table
+from objnav_data.recording.step_log import (BREAKDOWN_KEYS, K_BEGIN, K_PICKLED, K_STEP, LogReader, frame_shapes,
+                                            read_begin, read_end)
 from objnav_data.recording.writer import EpisodeWriter, batch_row
 
 IDLE_SLEEP = (0.0002, 0.002)  # seconds the child sleeps when the log is empty: first, and at most
@@ -55,11 +57,11 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
             if len(written) >= REPORT_EVERY:
                 report()
 
-    directory = options = None
+    directory = options = index = None
     writers: dict[str, tuple[EpisodeWriter, int]] = {}  # record id in flight -> its writer, its number in the log
     numbers: dict[int, tuple[str, dict]] = {}  # its number -> its record id, its frames' shapes (packed steps)
     written: dict[str, int] = {}  # files finished and not reported yet: record id -> bytes
-    sent: dict[int, object] = {}  # token -> what was sent once (grids, configs)
+    known: dict[int, object] = {}  # key -> what was sent once under it (grids, configs)
     scene_headers: dict = {}
     error = None
     nap = IDLE_SLEEP[0]
@@ -74,7 +76,9 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
         nap = IDLE_SLEEP[0]
         kind = log.kind()
         if kind == K_STEP:
-            message = _step(log.step(), numbers, ring)
+            message = _step(*log.step(), numbers, ring)
+        elif kind == K_BEGIN:
+            message = _begin(log.begin(), ring)
         elif kind == K_PICKLED:
             offset, n, end = log.pickled()
             message = ring.restore(pickle.loads(ring.bytes_at(offset, n)))
@@ -89,7 +93,13 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
             break
         kind = message[0]
         if kind == "open":
-            directory, options = Path(message[1]), message[2]
+            directory, options, periodic = Path(message[1]), message[2], message[3]
+            index = IndexFile(directory.parent)
+            if periodic:
+                _warm_index()
+            continue
+        if kind == "known":
+            known[message[1]] = message[2]
             continue
         if kind == "sync":
             report()
@@ -105,14 +115,13 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
                 for i, record_id in enumerate(ids):
                     advance(record_id, int(actions[i]), batch_row(obs, i), records[i], ends[i], batch_row(policy, i))
             elif kind == "begin":
-                _, record_id, number, fields, grid, config, obs, first, policy, seed = message
+                _, record_id, number, start, obs, first, policy, seed = message
+                start.grid, start.config = known[start.grid], known[start.config]  # sent as their keys
                 numbers[number] = (record_id, frame_shapes(obs))
-                episode, difficulty, horizon, noise_seed, targets = fields
-                start = EpisodeStart(episode=episode, difficulty=difficulty, start_horizon=horizon,
-                                     noise_seed=noise_seed, grid=_known(sent, grid), targets=targets,
-                                     config=_known(sent, config))
                 writers[record_id] = (EpisodeWriter(directory, record_id, start, obs, first, policy, options,
-                                                    seed, scene_headers), number)
+                                                                    seed, scene_headers), number)
+            elif kind == "index":
+                _index(index, message[1])
             elif kind == "abort" and message[1] in writers:
                 w, number = writers.pop(message[1])
                 del numbers[number]
@@ -127,7 +136,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
     replies.close()
 
 
-def _step(values: tuple, numbers: dict, ring: RingReader) -> tuple:
+def _step(values: tuple, end: bytes, numbers: dict, ring: RingReader) -> tuple:
     """A packed step (`step_log.STEP`) as the message it stands for, its frames taken out of the ring."""
     (_, number, action, goal, rgb_at, rgb_end, depth_at, depth_end, step, x, y, z, rotation, horizon, success,
      visible, seen, cell, visits, visited, n_grid, path_length, geodesic, reward, *breakdown) = values
@@ -138,15 +147,38 @@ def _step(values: tuple, numbers: dict, ring: RingReader) -> tuple:
     record = StepRecord(step, (x, y, z), rotation, horizon, success, visible, seen, cell, visits, visited, n_grid,
                         path_length, None if math.isnan(geodesic) else geodesic, reward,
                         dict(zip(BREAKDOWN_KEYS, breakdown)), None)
-    return ("step", record_id, action, obs, record, None, None)
+    return ("step", record_id, action, obs, record, read_end(end) if end else None, None)
 
 
-def _known(sent: dict, token: tuple):
-    """What a `WriterProcess._once` token stands for: sent with it the first time, known after."""
-    key, value = token
-    if value is not None:
-        sent[key] = value
-    return sent[key]
+def _begin(values: tuple, ring: RingReader) -> tuple:
+    """A packed begin (`step_log.BEGIN`) as the message it stands for, its frames and fields taken
+    out of the ring."""
+    _, number, rgb_at, rgb_end, depth_at, depth_end, at, n, end = values
+    record_id, start, shapes, goal, first, policy, seed = read_begin(ring.bytes_at(at, n))
+    obs = {"rgb": ring.take(RingArray(rgb_at, *shapes["rgb"], rgb_end)), "goal": goal}
+    if depth_end:
+        obs["depth"] = ring.take(RingArray(depth_at, *shapes["depth"], depth_end))
+    ring.release(end)
+    return ("begin", record_id, number, start, obs, first, policy, seed)
+
+
+def _warm_index() -> None:
+    """pyarrow's first conversion of Python values imports pandas (~0.3 s with the rest of its first
+    use): done as the child starts, with its imports, for a recording with a periodic index. In the
+    first index, the stepping side waited for it on a full ring; in a thread beside the first
+    episodes, it made the child lag enough that the stepping side waited as well (recording +22%
+    against +15% over the bare loop, /tmp A/B at 224x224)."""
+    index_table([], "warm-up")
+
+
+def _index(index: IndexFile, rows: list[dict]) -> None:
+    """The recording's index rewritten with `rows` added; their files are whole by now (their
+    episodes' ends came before), so a row without its `bytes` yet takes the file's size."""
+    for row in rows:
+        if row["bytes"] is None:
+            row["bytes"] = os.stat(index.directory / row["file"]).st_size
+    index.add(rows)
+    index.write()
 
 
 def _picklable(exc: BaseException) -> BaseException:

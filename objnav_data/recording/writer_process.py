@@ -27,9 +27,10 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
+from objnav_data.env.records import EpisodeStart
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
-from objnav_data.recording.step_log import ORDERED, LogWriter, packable, packed_frames
+from objnav_data.recording.step_log import ORDERED, LogWriter, begin_fields, end_fields, packable, packed_frames
 from objnav_data.recording.writer_thread import owned_array
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
@@ -44,9 +45,10 @@ PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it (messages too l
 class WriterProcess:
     """A child process making the episode files of one recording directory, in order."""
 
-    def __init__(self, episodes_dir: str, options, lock_fd: int | None = None) -> None:
+    def __init__(self, episodes_dir: str, options, lock_fd: int | None = None, periodic_index: bool = False) -> None:
         """`lock_fd`: the recording's writer lock, held by the child as well, so that the lock
-        outlives this process while the child still writes (after a kill of this one)."""
+        outlives this process while the child still writes (after a kill of this one).
+        `periodic_index`: the child will be asked for indexes as the recording goes (`index`)."""
         # a fresh interpreter on the child's module (not multiprocessing's spawn, which re-imports
         # the caller's main script, nor a fork of a process running torch's threads)
         jobs_in, jobs_out = os.pipe()
@@ -66,44 +68,62 @@ class WriterProcess:
         self._episodes: dict[str, tuple[int, dict | None]] = {}  # record id in flight -> its number, `packed_frames`
         self._begun = 0  # episodes begun: the next one's number in the log
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
+        self.bytes = 0  # of the files the child has reported
         self._error: BaseException | None = None
         self._syncs = self._synced = 0  # syncs asked for, and answered
         self._heard = 0  # the child's replies read
         self._closed = False  # the child's last reply: every file of its closed
         self._ended = False  # close() has run
-        self._publish(("open", os.fspath(episodes_dir), options))
-
-    def _once(self, value) -> tuple:
-        """`value`'s token and, the first time, `value` itself: a scene's grid, the env's config
-        (held, so that their ids stay theirs)."""
-        key = id(value)
-        first = self._sent.get(key) is not value
-        if first:
-            self._sent[key] = value
-        return key, value if first else None
+        self._publish(("open", os.fspath(episodes_dir), options, periodic_index))
 
     def begin(self, record_id: str, start, obs: dict, first, policy: str, seed: int) -> None:
-        """The episode's start goes as its fields, its grid and config as tokens (each sent once):
-        pickled whole, an EpisodeStart cost ~40 us, most of it the config."""
+        """The episode's start: its grid and config each sent once (`_once`), then in the common case
+        (as a step's, `step`) its frames placed in the ring and its fields there
+        (`step_log.begin_fields`); otherwise pickled (an EpisodeStart pickled whole cost ~40 us, most
+        of it the config)."""
         number, self._begun = self._begun, self._begun + 1
-        self._episodes[record_id] = (number, packed_frames(obs, self._ring.capacity))
-        fields = (start.episode, start.difficulty, start.start_horizon, start.noise_seed, start.targets)
-        self._put(("begin", record_id, number, fields, self._once(start.grid), self._once(start.config), obs, first,
-                   policy, seed))
+        shapes = packed_frames(obs, self._ring.capacity)
+        self._episodes[record_id] = (number, shapes)
+        self._take_in()
+        grid, config = self._once(start.grid), self._once(start.config)
+        fields = begin_fields(record_id, start, grid, config, shapes, obs["goal"], first, policy, seed) \
+            if packable(obs, first, shapes) else None
+        if fields is not None and len(fields) * 4 <= self._ring.capacity:  # (else pickled whole, or piped)
+            ring = self._ring
+            rgb = self._place(ring, obs["rgb"])
+            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
+            at = self._place(ring, np.frombuffer(fields, np.uint8))
+            self._wait_for_log()
+            self._log.begin(number, rgb, depth, at)
+            return
+        start = EpisodeStart(episode=start.episode, difficulty=start.difficulty, start_horizon=start.start_horizon,
+                             noise_seed=start.noise_seed, grid=grid, targets=start.targets, config=config)  # keys
+        self._publish(self._own(("begin", record_id, number, start, obs, first, policy, seed)))
+
+    def _once(self, value) -> int:
+        """`value`'s key, `value` sent under it first if it was not (a scene's grid, the env's
+        config: held, so that their ids stay theirs)."""
+        key = id(value)
+        if self._sent.get(key) is not value:
+            self._sent[key] = value
+            self._publish(("known", key, value))
+        return key
 
     def step(self, record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
         """A step of one episode. In the common case (its frames as at the start, within a quarter
-        of the ring each; no end, policy outputs or RND inputs) its frames go into the ring and the
-        rest is packed into a slot of the log (`step_log`); otherwise the message is pickled."""
+        of the ring each; no policy outputs or RND inputs) its frames go into the ring and the rest
+        is packed into a slot of the log (`step_log`), its end's fields with it; otherwise the
+        message is pickled."""
         self._take_in()
         number, shapes = self._episodes[record_id]
-        if end is None and policy_out is None and packable(obs, record, shapes):
+        tail = b"" if end is None else end_fields(end)
+        if tail is not None and policy_out is None and packable(obs, record, shapes):
             rgb = self._place(self._ring, obs["rgb"])
             depth = self._place(self._ring, obs["depth"]) if "depth" in shapes else None
             self._wait_for_log()
-            self._log.step(number, action, obs["goal"], rgb, depth, record)
-            return
-        self._put(("step", record_id, action, obs, record, end, policy_out))
+            self._log.step(number, action, obs["goal"], rgb, depth, record, tail)
+        else:
+            self._put(("step", record_id, action, obs, record, end, policy_out))
         if end is not None:
             del self._episodes[record_id]
 
@@ -115,6 +135,11 @@ class WriterProcess:
         for record_id, end in zip(record_ids, ends):
             if end is not None:
                 self._episodes.pop(record_id, None)
+
+    def index(self, rows: list[dict]) -> None:
+        """The recording's index, with `rows` (finished episodes') added, written by the child once
+        the files before this are (their rows' `bytes` filled in there)."""
+        self._put(("index", rows))
 
     def abort(self, record_id: str) -> None:
         self._put(("abort", record_id))
@@ -202,6 +227,7 @@ class WriterProcess:
                 self._heard += 1
                 if kind == "written":
                     self.written.update(value)
+                    self.bytes += sum(value.values())
                 elif kind == "error":
                     self._error = value
                 elif kind == "closed":
