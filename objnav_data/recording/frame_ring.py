@@ -67,10 +67,11 @@ def shared_file(capacity: int) -> tuple[int, object]:
     return fd, keep
 
 
-def _control(buffer, capacity: int) -> np.ndarray:
-    """The ring's control words: [0] how far the child has read, [1] how many replies it has sent.
-    Aligned 8-byte words, each written by one process only: loads and stores of them are whole."""
-    return np.ndarray(2, np.uint64, buffer=buffer, offset=capacity)
+def control_words(buffer, offset: int, n: int = 2) -> memoryview:
+    """`n` aligned 8-byte words of shared memory at `offset`, each written by one process only:
+    loads and stores of them are whole. A memoryview's item is a Python int (~25 ns a load against
+    ~70 through a numpy array); release it before closing the map."""
+    return memoryview(buffer)[offset:offset + 8 * n].cast("Q")
 
 
 class RingWriter:
@@ -80,24 +81,41 @@ class RingWriter:
         self.capacity = capacity = capacity or CAPACITY
         self.fd, self._keep = shared_file(capacity)
         self._map = mmap.mmap(self.fd, capacity + _CONTROL)
-        self._control = _control(self._map, capacity)
+        self._control = control_words(self._map, capacity)  # how far the child has read, its replies sent
         self.head = 0  # ring positions (bytes, ever increasing): placed up to here
         self._floor = 0  # ... and nothing unread before here (where a jump to a lap's start began)
 
     @property
     def released(self) -> int:
         """Ring position up to which the child has taken the arrays out (or nothing was placed)."""
-        return max(int(self._control[0]), self._floor)
+        return max(self._control[0], self._floor)
 
     @property
     def replies(self) -> int:
         """Replies the child has sent so far."""
-        return int(self._control[1])
+        return self._control[1]
 
     def place(self, array: np.ndarray) -> RingArray | None:
         """`array` copied into the ring, or None while the child has not read far enough for it
         (or ever, for an array larger than the ring)."""
-        size = ring_bytes(array)
+        offset = self._room(ring_bytes(array))
+        if offset is None:
+            return None
+        np.copyto(np.ndarray(array.shape, array.dtype, buffer=self._map, offset=offset), array)
+        return RingArray(offset, array.shape, array.dtype.str, self.head)
+
+    def place_bytes(self, data: bytes) -> RingArray | None:
+        """`data` copied into the ring as `place` would a uint8 array of it (a pickled message; a
+        slice assignment, ~3 us less than through numpy between env steps)."""
+        n = len(data)
+        offset = self._room((n + _ALIGN - 1) // _ALIGN * _ALIGN)
+        if offset is None:
+            return None
+        self._map[offset:offset + n] = data
+        return RingArray(offset, (n,), "|u1", self.head)
+
+    def _room(self, size: int) -> int | None:
+        """The offset of `size` bytes of the ring taken for the next array (None: not free yet)."""
         start = self.head
         released = self.released
         empty = start == released  # the child has taken everything out
@@ -109,13 +127,11 @@ class RingWriter:
                 self._floor = released = start
         if start + size - released > self.capacity:
             return None
-        offset = start % self.capacity
-        np.copyto(np.ndarray(array.shape, array.dtype, buffer=self._map, offset=offset), array)
         self.head = start + size
-        return RingArray(offset, array.shape, array.dtype.str, self.head)
+        return start % self.capacity
 
     def close(self) -> None:
-        del self._control
+        self._control.release()
         self._map.close()
         if self._keep is None:
             os.close(self.fd)
@@ -128,12 +144,12 @@ class RingReader:
 
     def __init__(self, fd: int, capacity: int) -> None:
         self._map = mmap.mmap(fd, capacity + _CONTROL)
-        self._control = _control(self._map, capacity)
+        self._control = control_words(self._map, capacity)
 
     @property
     def read_to(self) -> int:
         """Ring position up to which arrays have been taken out (the writer may reuse their room)."""
-        return int(self._control[0])
+        return self._control[0]
 
     def replied(self) -> None:
         """Count a reply sent in the pipe (after it is written there)."""
@@ -166,7 +182,7 @@ class RingReader:
         return np.frombuffer(self._map, np.dtype(token.dtype), count, token.offset).reshape(token.shape)
 
     def close(self) -> None:
-        del self._control
+        self._control.release()
         self._map.close()
 
     def restore(self, message: tuple | None) -> tuple | None:

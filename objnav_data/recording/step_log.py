@@ -31,7 +31,7 @@ import numpy as np
 from objnav_data.dataset.episodes import Episode
 from objnav_data.env.records import EpisodeEnd, EpisodeStart, StepRecord, TargetObject
 from objnav_data.env.rewards import BREAKDOWN_KEYS
-from objnav_data.recording.frame_ring import ring_bytes, shared_file
+from objnav_data.recording.frame_ring import control_words, ring_bytes, shared_file
 
 SLOTS = 4096  # messages the child may be behind by (the frame ring, ~55 224x224 frames, fills first)
 SLOT_BYTES = 256
@@ -51,7 +51,6 @@ BEGIN = struct.Struct("<BIQQQQQQQ")
 _EPISODE = operator.attrgetter(*Episode.__slots__)
 _RECORD = operator.attrgetter(*StepRecord.__slots__)
 _END = operator.attrgetter(*EpisodeEnd.__slots__)
-_CONTROL = np.dtype(np.uint64)
 
 
 class _Log:
@@ -61,10 +60,10 @@ class _Log:
         else:
             self.fd, self._keep = fd, None
         self._map = mmap.mmap(self.fd, SLOTS * SLOT_BYTES + 64)
-        self._control = np.ndarray(2, _CONTROL, buffer=self._map, offset=SLOTS * SLOT_BYTES)  # head, tail
+        self._control = control_words(self._map, SLOTS * SLOT_BYTES)  # head, tail
 
     def close(self) -> None:
-        del self._control
+        self._control.release()
         self._map.close()
         if self._keep is not None:
             self._keep.close()
@@ -79,7 +78,7 @@ class LogWriter(_Log):
 
     @property
     def full(self) -> bool:
-        return self.head - int(self._control[1]) >= SLOTS
+        return self.head - self._control[1] >= SLOTS
 
     def step(self, episode: int, action: int, goal: int, rgb, depth, rec, end: bytes = b"") -> None:
         """A step of one episode: its frames' ring tokens and its `StepRecord` packed into a slot,
@@ -127,7 +126,7 @@ class LogReader(_Log):
 
     @property
     def published(self) -> int:
-        return int(self._control[0])
+        return self._control[0]
 
     def kind(self) -> int:
         return self._map[self.tail % SLOTS * SLOT_BYTES] if ORDERED else K_PIPE
@@ -154,10 +153,14 @@ class LogReader(_Log):
 def packable(obs: dict, rec, shapes: dict | None) -> bool:
     """Whether a step goes packed: its episode's frames packable (`packed_frames`) and as at its
     start, an int goal, the records' usual fields (no RND inputs)."""
-    return (shapes is not None and rec.intrinsic_inputs is None and type(obs.get("goal")) is int
-            and len(obs) == len(shapes) + 1 and len(rec.reward_breakdown) == len(BREAKDOWN_KEYS)
-            and all(type(v) is np.ndarray and (v.shape, v.dtype.str) == shapes.get(k)
-                    for k, v in obs.items() if k != "goal"))
+    if (shapes is None or rec.intrinsic_inputs is not None or type(obs.get("goal")) is not int
+            or len(obs) != len(shapes) + 1 or len(rec.reward_breakdown) != len(BREAKDOWN_KEYS)):
+        return False
+    for k, (shape, dtype) in shapes.items():
+        v = obs.get(k)
+        if type(v) is not np.ndarray or v.shape != shape or v.dtype.str != dtype:
+            return False
+    return True
 
 
 def frame_shapes(obs: dict) -> dict:

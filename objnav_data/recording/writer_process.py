@@ -67,6 +67,7 @@ class WriterProcess:
         self._sent: dict[int, object] = {}  # id -> what `_once` has sent
         self._episodes: dict[str, tuple[int, dict | None]] = {}  # record id in flight -> its number, `packed_frames`
         self._begun = 0  # episodes begun: the next one's number in the log
+        self._shapes: dict | None = None  # the last episode's `packed_frames`
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self.bytes = 0  # of the files the child has reported
         self._error: BaseException | None = None
@@ -82,7 +83,8 @@ class WriterProcess:
         (`step_log.begin_fields`); otherwise pickled (an EpisodeStart pickled whole cost ~40 us, most
         of it the config)."""
         number, self._begun = self._begun, self._begun + 1
-        shapes = packed_frames(obs, self._ring.capacity)
+        shapes = self._shapes if packable(obs, first, self._shapes) else packed_frames(obs, self._ring.capacity)
+        self._shapes = shapes  # most often the next episode's too
         self._episodes[record_id] = (number, shapes)
         self._take_in()
         grid, config = self._once(start.grid), self._once(start.config)
@@ -92,7 +94,7 @@ class WriterProcess:
             ring = self._ring
             rgb = self._place(ring, obs["rgb"])
             depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
-            at = self._place(ring, np.frombuffer(fields, np.uint8))
+            at = ring.place_bytes(fields) or self._place(ring, np.frombuffer(fields, np.uint8))
             self._wait_for_log()
             self._log.begin(number, rgb, depth, at)
             return
@@ -118,9 +120,11 @@ class WriterProcess:
         number, shapes = self._episodes[record_id]
         tail = b"" if end is None else end_fields(end)
         if tail is not None and policy_out is None and packable(obs, record, shapes):
-            rgb = self._place(self._ring, obs["rgb"])
-            depth = self._place(self._ring, obs["depth"]) if "depth" in shapes else None
-            self._wait_for_log()
+            ring = self._ring
+            rgb = ring.place(obs["rgb"]) or self._place(ring, obs["rgb"])  # (None while the ring is full)
+            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
+            if self._log.full:
+                self._wait_for_log()
             self._log.step(number, action, obs["goal"], rgb, depth, record, tail)
         else:
             self._put(("step", record_id, action, obs, record, end, policy_out))
@@ -160,8 +164,7 @@ class WriterProcess:
         when the ring has no room for it at once (its frames, placed, may be what fills the ring:
         only the message lets the child read them) or where stores are not seen in order."""
         data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-        token = self._ring.place(np.frombuffer(data, np.uint8)) if ORDERED and len(data) * 4 <= self._ring.capacity \
-            else None
+        token = self._ring.place_bytes(data) if ORDERED and len(data) * 4 <= self._ring.capacity else None
         self._wait_for_log()
         if token is not None:
             self._log.pickled(token)
