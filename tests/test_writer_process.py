@@ -382,6 +382,30 @@ def test_the_child_writes_the_index_after_the_files_of_its_rows(tmp_path, monkey
     env.close()
 
 
+def test_a_long_recording_without_drains_keeps_only_the_rows_whose_sizes_are_not_in(tmp_path):
+    """A training run's `--record` never drains until its end: at each periodic index the writer
+    lets go of the finished episodes whose file sizes the child has reported (it kept one entry an
+    episode for ever)."""
+    env = make_env(split="val", procedural_scenes=1, episodes_per_scene=8, width=32, height=32, max_steps=4,
+                   order="sequential")
+    w = RecordingWriter(tmp_path / "rec", RecorderOptions(writer="process"), index_every=4)
+    rows = []
+    for k in range(12):
+        obs, info = env.reset(options={"episode_index": k % 8, "noise_seed": k})
+        ep = w.begin(info["episode_start"], obs, info["record"], policy="random", seq=k)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(k % 3)
+            done = ep.step(k % 3, obs, info["record"], info.get("episode_end"))
+        if k == 11:
+            w._process.join()  # every size reported: the index at this 12th episode lets go of all
+        rows.append(w.finished(ep))
+    assert w._writing == []
+    assert all(r["bytes"] == (tmp_path / "rec" / r["file"]).stat().st_size for r in rows)
+    w.close()
+    env.close()
+
+
 def test_a_module_beside_the_callers_script_cannot_shadow_the_childs_standard_library(tmp_path):
     """A project's own `types.py` next to its script is first on that script's path; the child,
     started from it, still imports the standard library's."""

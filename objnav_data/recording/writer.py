@@ -582,6 +582,8 @@ class RecordingWriter:
             if self._process is not None:  # written by the child, after the episodes' files: no waiting for it
                 new, self._new = self._new, []
                 self._process.index(new)
+                _fill_bytes(self._writing)  # the rows whose sizes the child has reported are done with
+                self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]
             elif self._thread is None:  # inline
                 self.drain()
                 self._index_new()

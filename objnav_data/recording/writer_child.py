@@ -1,8 +1,8 @@
 """The writer process's side (`writer_process.WriterProcess` runs this module in an isolated
 interpreter with the arguments JOBS_FD REPLIES_FD RING_FD RING_BYTES LOG_FD PARENT_PID DIR): the
 messages published in the shared log (`step_log`), their frames from the shared ring
-(`frame_ring`), turned into episode files by `EpisodeWriter`s, in order, until told to stop or the
-parent is gone (then what the log holds is written first).
+(`frame_ring`), turned into episode files by `EpisodeWriter`s, and the recording's index, in order,
+until told to stop or the parent is gone (then what the log holds is written first).
 
 The child never sleeps in a read: finding the log empty, it sleeps on a timer (from 0.2 up to 2
 ms). A write into a pipe whose reader is asleep in it wakes that reader, and on this VM that cost

@@ -3,8 +3,9 @@ recording made in a child process (`writer_child.py`), so its Python (protobuf m
 records, CRCs, compression) runs on the other core under its own GIL instead of contending with
 the stepping thread for this one. The stepping side copies each step's frames into shared memory
 the child maps (`frame_ring`) and publishes the step in a log of slots there (`step_log`): a single
-env's step packed, any other message (a begin, an episode's end, a vector env's step) pickled into
-the ring, or down a pipe when too large for it. Neither side makes a syscall for the other in the
+env's step packed, its episode's begin and end too, any other message (a vector env's step, one
+with policy outputs) pickled into the ring, or down a pipe when too large for it. The child writes
+the recording's index as well (`index`), so the stepping side builds no Arrow table. Neither side makes a syscall for the other in the
 steady state: the child naps on a timer when the log is empty, and tells how far it has read the
 ring and the log, and how many replies it has sent, in control words. A fresh interpreter takes
 ~0.5-1.5 s to start (its imports alone, numba's among them, ~0.35 s).
