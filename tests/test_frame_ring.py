@@ -16,7 +16,8 @@ def test_arrays_come_out_as_they_went_in():
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8), rng.random((64, 64, 1), dtype=np.float32),
               rng.integers(0, 256, (4, 48, 48, 3), dtype=np.uint8)[:, ::2, 1:],  # not contiguous
-              rng.normal(size=(32, 1)).astype(">f8")]  # another byte order
+              rng.normal(size=(32, 1)).astype(">f8"),  # another byte order
+              np.array(2.5), np.zeros((0, 3), np.uint8), rng.random((5, 7)) > 0.5]  # 0-d, empty, bool
     tokens = [w.place(f) for f in frames]
     assert all(type(t) is RingArray for t in tokens)
     for f, t in zip(frames, tokens):

@@ -101,7 +101,10 @@ class RingWriter:
         offset = self._room(ring_bytes(array))
         if offset is None:
             return None
-        np.copyto(np.ndarray(array.shape, array.dtype, buffer=self._map, offset=offset), array)
+        if array.ndim and array.size and array.flags.c_contiguous and array.dtype.isnative:  # 0.5 us less than numpy
+            self._map[offset:offset + array.nbytes] = array.data.cast("B")
+        else:
+            np.copyto(np.ndarray(array.shape, array.dtype, buffer=self._map, offset=offset), array)
         return RingArray(offset, array.shape, array.dtype.str, self.head)
 
     def place_bytes(self, data: bytes) -> RingArray | None:

@@ -29,7 +29,8 @@ from objnav_data.recording.step_log import (BREAKDOWN_KEYS, K_BEGIN, K_PICKLED, 
 from objnav_data.recording.writer import EpisodeWriter, batch_row
 
 IDLE_SLEEP = (0.0002, 0.002)  # seconds the child sleeps when the log is empty: first, and at most
-REPORT_EVERY = 32  # files written before the child reports their sizes unasked (also when it idles)
+REPORT_EVERY = 32  # files written before the child reports their sizes unasked (also when idle for a while:
+# reporting at every idle moment, most often between two env steps, had the stepping side read a reply an episode)
 
 
 def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogReader, parent: int) -> None:
@@ -67,7 +68,8 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
     nap = IDLE_SLEEP[0]
     while True:
         if log.tail == log.published:
-            report()
+            if nap == IDLE_SLEEP[1]:  # idle for ~3 ms: the stepping side is not stepping
+                report()
             if os.getppid() != parent and log.tail == log.published:  # gone, and all it published is done
                 break
             time.sleep(nap)
