@@ -18,6 +18,13 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
 - the writer's own work per step at 224x224 (raw frames, inline, on steps collected in memory
   first, so no env runs in the timing): what a writer off the stepping thread must fit beside the
   env's step on the second core;
+- the writer process's overhead with episodes interleaved (224x224 and 64x64, both regimes): each
+  episode run bare and recorded back to back, in alternating order, from cold frame caches, the
+  sums of each side compared, a fresh recording each round (its close included). The sides of a
+  pair are milliseconds apart, not seconds, so the weather moves them alike: steadier than pairs
+  of runs. The child's work on the other core overlaps the next bare episode too (a fake child that
+  read no frames changed nothing measurable, bench/README.md); not for the writer thread, whose
+  Python shares the GIL with the bare episodes;
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
   without its syscalls, and all of it, each paired with a bare run; and all of it with the two
   things changed in commit 4bde69d: the hand-off through a `queue.Queue` (now a deque the thread
@@ -141,6 +148,56 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     theirs = min(timed(lambda: sum(len(ep.actions) + 1 for ep in ds.iterate_episodes())) for _ in range(rounds))
     n_read = sum(len(ep.steps["step"]) for ep in rec.episodes(frames=False))
     print(f"    read back: objnav reader {n_read / ours:,.0f} steps/s, Minari {n_read / theirs:,.0f} steps/s")
+    env.close()
+
+
+def interleaved(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
+                   order="sequential")
+    make = ExpertPolicy if policy == "expert" else RandomPolicy
+
+    def episode(k: int, writer: RecordingWriter | None) -> tuple[float, int]:
+        env.controller.clear_frame_cache()
+        pi = make() if policy == "expert" else make(k)
+        t0 = time.perf_counter()
+        obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+        ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k) if writer else None
+        steps, done = 0, False
+        while not done:
+            a = pi(env)
+            obs, _, term, trunc, info = env.step(a)
+            steps += 1
+            if ep is not None:
+                ep.step(a, obs, info["record"], info.get("episode_end"))
+            done = term or trunc
+        if writer is not None:
+            writer.finished(ep)
+        return time.perf_counter() - t0, steps
+
+    for k in range(min(n, 20)):  # warm-up
+        episode(k, None)
+    ratios, steps = [], 0
+    for r in range(rounds):
+        w = RecordingWriter(tmp / f"interleaved{size}{policy}{r}", RecorderOptions("raw", compression="zstd",
+                                                                                 writer="process"))
+        for k in range(3):  # its child started first, as in `regime`
+            episode(n + k, w)
+        w.drain()
+        bare = recorded = 0.0
+        steps = 0
+        for k in range(n):
+            sides = (None, w) if k % 2 else (w, None)
+            for writer in sides:
+                dt, s = episode(k, writer)
+                if writer is None:
+                    bare, steps = bare + dt, steps + s
+                else:
+                    recorded += dt
+        t0 = time.perf_counter()
+        w.close()
+        ratios.append((recorded + time.perf_counter() - t0) / bare - 1)
+    print(f"  {size}x{size} {policy:<6} ({n} episodes, {steps / n:.0f} steps each): writer process, zstd "
+          f"{100 * statistics.median(ratios):+.1f}%  (rounds {' '.join(f'{100 * x:+.1f}' for x in ratios)})")
     env.close()
 
 
@@ -390,6 +447,10 @@ def main() -> None:
         for size in (224, 64):
             regime(size, "expert", args.long, args.rounds, tmp)
             regime(size, "random", args.short, args.rounds, tmp)
+        print(f"the writer process with episodes interleaved (median of {args.rounds + 2} rounds):")
+        for size in (224, 64):
+            interleaved(size, "expert", args.long, args.rounds + 2, tmp)
+            interleaved(size, "random", args.short, args.rounds + 2, tmp)
         print("recordings of short episodes, by length:")
         recording_length(224, (200, 1000), args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")
