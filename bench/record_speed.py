@@ -63,21 +63,24 @@ from machine import describe  # bench/, as on_demand
 def loop(env, n: int, policy: str, writer: RecordingWriter | None = None, seq0: int = 0) -> int:
     """`n` episodes, each side alike: from cold frame caches, as every side replays the same poses."""
     env.controller.clear_frame_cache()
-    steps = 0
-    for k in range(n):
-        pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
-        obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
-        ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=seq0 + k) if writer else None
-        done = False
-        while not done:
-            a = pi(env)
-            obs, _, term, trunc, info = env.step(a)
-            steps += 1
-            if ep is not None:
-                ep.step(a, obs, info["record"], info.get("episode_end"))
-            done = term or trunc
-        if writer is not None:
-            writer.finished(ep)
+    return sum(episode(env, k, policy, writer, seq0 + k) for k in range(n))
+
+
+def episode(env, k: int, policy: str, writer: RecordingWriter | None, seq: int) -> int:
+    """Episode `k` with the policy named, recorded by `writer` (None: bare); its steps."""
+    pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
+    obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+    ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=seq) if writer else None
+    steps, done = 0, False
+    while not done:
+        a = pi(env)
+        obs, _, term, trunc, info = env.step(a)
+        steps += 1
+        if ep is not None:
+            ep.step(a, obs, info["record"], info.get("episode_end"))
+        done = term or trunc
+    if writer is not None:
+        writer.finished(ep)
     return steps
 
 
@@ -154,41 +157,28 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
 def interleaved(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
                    order="sequential")
-    make = ExpertPolicy if policy == "expert" else RandomPolicy
 
-    def episode(k: int, writer: RecordingWriter | None) -> tuple[float, int]:
+    def timed_episode(k: int, writer: RecordingWriter | None) -> tuple[float, int]:
         env.controller.clear_frame_cache()
-        pi = make() if policy == "expert" else make(k)
         t0 = time.perf_counter()
-        obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
-        ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k) if writer else None
-        steps, done = 0, False
-        while not done:
-            a = pi(env)
-            obs, _, term, trunc, info = env.step(a)
-            steps += 1
-            if ep is not None:
-                ep.step(a, obs, info["record"], info.get("episode_end"))
-            done = term or trunc
-        if writer is not None:
-            writer.finished(ep)
+        steps = episode(env, k, policy, writer, k)
         return time.perf_counter() - t0, steps
 
     for k in range(min(n, 20)):  # warm-up
-        episode(k, None)
+        timed_episode(k, None)
     ratios, steps = [], 0
     for r in range(rounds):
         w = RecordingWriter(tmp / f"interleaved{size}{policy}{r}", RecorderOptions("raw", compression="zstd",
                                                                                  writer="process"))
         for k in range(3):  # its child started first, as in `regime`
-            episode(n + k, w)
+            timed_episode(n + k, w)
         w.drain()
         bare = recorded = 0.0
         steps = 0
         for k in range(n):
             sides = (None, w) if k % 2 else (w, None)
             for writer in sides:
-                dt, s = episode(k, writer)
+                dt, s = timed_episode(k, writer)
                 if writer is None:
                     bare, steps = bare + dt, steps + s
                 else:
