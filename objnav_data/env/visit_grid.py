@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 
@@ -51,12 +50,23 @@ class VisitGrid:
                  vfov_deg: float, cam_y: float, max_range: float = 8.0) -> np.ndarray:
         """(n_grid,) bool: reachable cells whose floor is in view from this camera pose."""
         out = np.zeros(self.n_grid, bool)
-        _observed(self.positions, self.index, self.origin[0], self.origin[1], self.cell, x, z, math.radians(yaw_deg),
+        (_compiled or _compile())(self.positions, self.index, self.origin[0], self.origin[1], self.cell, x, z, math.radians(yaw_deg),
                   horizon_deg, hfov_deg, vfov_deg, cam_y, max_range, out)
         return out
 
 
-@numba.njit(cache=True)
+_compiled = None  # `_observed` compiled by numba on first use: the recorder's writer process and the data
+# tools import this module for `VisitGrid` alone, and numba's import took ~0.11 s of their start
+
+
+def _compile():
+    global _compiled
+    import numba
+
+    _compiled = numba.njit(cache=True)(_observed)
+    return _compiled
+
+
 def _observed(positions, index, ox, oz, cell, x, z, yaw, horizon, hfov, vfov, cam_y, max_range, out):
     nz, nx = index.shape
     for k in range(positions.shape[0]):
