@@ -166,7 +166,7 @@ def interleaved(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
 
     for k in range(min(n, 20)):  # warm-up
         timed_episode(k, None)
-    ratios, steps = [], 0
+    ratios, closes, steps = [], [], 0
     for r in range(rounds):
         w = RecordingWriter(tmp / f"interleaved{size}{policy}{r}", RecorderOptions("raw", compression="zstd",
                                                                                  writer="process"))
@@ -185,9 +185,12 @@ def interleaved(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
                     recorded += dt
         t0 = time.perf_counter()
         w.close()
-        ratios.append((recorded + time.perf_counter() - t0) / bare - 1)
+        closing = time.perf_counter() - t0
+        ratios.append((recorded + closing) / bare - 1)
+        closes.append(closing / bare)
     print(f"  {size}x{size} {policy:<6} ({n} episodes, {steps / n:.0f} steps each): writer process, zstd "
-          f"{100 * statistics.median(ratios):+.1f}%  (rounds {' '.join(f'{100 * x:+.1f}' for x in ratios)})")
+          f"{100 * statistics.median(ratios):+.1f}%, of which the close (once a recording) "
+          f"{100 * statistics.median(closes):.1f}%  (rounds {' '.join(f'{100 * x:+.1f}' for x in ratios)})")
     env.close()
 
 

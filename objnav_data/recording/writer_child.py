@@ -44,9 +44,12 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
             return
         ring.replied()  # after the reply is in the pipe: the parent reads it when it sees the count
 
-    def report() -> None:
-        if written:
-            say(("written", dict(written)))
+    def report(kind: str = "written") -> None:
+        """The sizes of the files finished since the last report, in a reply of `kind` (a sync's
+        answer and the close carry them: one wake-up of the parent, not two; "written" only when
+        there are some)."""
+        if written or kind != "written":
+            say((kind, dict(written)))
             written.clear()
 
     def advance(record_id: str, action: int, obs: dict, record, end, policy_out) -> None:
@@ -104,8 +107,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
             known[message[1]] = message[2]
             continue
         if kind == "sync":
-            report()
-            say(("synced", None))
+            report("synced")
             continue
         if error is not None:
             continue
@@ -131,10 +133,9 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
         except BaseException as exc:  # reported; later work stops, as the writer thread's does
             error = exc
             say(("error", _picklable(exc)))
-    report()
     for w, _ in writers.values():  # episodes in flight stay as readable .part files
         w.abort()
-    say(("closed", None))  # the parent returns from its close on this, not on the exit
+    report("closed")  # the parent returns from its close on this, not on the exit
     replies.close()
 
 
@@ -170,7 +171,13 @@ def _warm_index() -> None:
     first index, the stepping side waited for it on a full ring; in a thread beside the first
     episodes, it made the child lag enough that the stepping side waited as well (recording +22%
     against +15% over the bare loop, /tmp A/B at 224x224)."""
-    index_table([], "warm-up")
+    import pyarrow.parquet as pq
+
+    table = index_table([], "warm-up")
+    try:  # and its first write to a file (~4 ms more the first time): best effort, a warm-up
+        pq.write_table(table, os.devnull)
+    except OSError:
+        pass
 
 
 def _index(index: IndexFile, rows: list[dict]) -> None:

@@ -229,14 +229,14 @@ class WriterProcess:
             while self._synced < until_synced or ring.replies > self._heard or (until_closed and not self._closed):
                 kind, value = self._replies_in.recv()
                 self._heard += 1
-                if kind == "written":
-                    self.written.update(value)
-                    self.bytes += sum(value.values())
-                elif kind == "error":
+                if kind == "error":
                     self._error = value
-                elif kind == "closed":
+                    continue
+                self.written.update(value)  # the files finished since its last reply: record id -> bytes
+                self.bytes += sum(value.values())
+                if kind == "closed":
                     self._closed = True
-                else:
+                elif kind == "synced":
                     self._synced += 1
         except (EOFError, ConnectionResetError, BrokenPipeError):
             self._died()
@@ -272,8 +272,9 @@ class WriterProcess:
 
     def close(self) -> None:
         """Write what is handed over, then end the child: once it says every file of its is closed
-        (episodes in flight left as `.part` files). Its exit is not waited for: an interpreter's
-        teardown took 9-12 ms here, a tenth of a short recording's time (bench/record_speed.py)."""
+        (episodes in flight left as `.part` files). Its exit is not waited for, nor the shared memory
+        unmapped here (`_reap`, on a thread): an interpreter's teardown took 9-12 ms, a tenth of a
+        short recording's time (bench/record_speed.py), and the ring's unmapping ~1.3 ms."""
         if self._ended:
             return
         self._ended = True
@@ -285,9 +286,16 @@ class WriterProcess:
                 pass
         self._jobs.close()
         self._replies_in.close()
-        self._ring.close()
-        self._log.close()
-        threading.Thread(target=self._proc.wait, name="objnav-writer-reaper", daemon=True).start()
+        threading.Thread(target=_reap, args=(self._proc, self._ring, self._log), name="objnav-writer-reaper",
+                         daemon=True).start()
+
+
+def _reap(proc: subprocess.Popen, ring: RingWriter, log: LogWriter) -> None:
+    """After a close: the shared memory unmapped (~1.3 ms for the 8 MB ring, off the close's path)
+    and the child's exit waited for."""
+    ring.close()
+    log.close()
+    proc.wait()
 
 
 def _large(value) -> bool:
