@@ -15,6 +15,7 @@ class TrainingRecorder:
         """`writer`: where the files are made (`RecorderOptions.writer`): a child process by default,
         as frames in training are small (bench/train_record_speed.py)."""
         self.writer = RecordingWriter(directory, RecorderOptions(writer=writer), meta={"command": sys.argv, **meta})
+        self.writer.start()  # made before the envs: a writer process's child starts while they are
         self.episodes: list[EpisodeWriter] = []
         self.seq = 0
 

@@ -36,8 +36,9 @@ class RecordWorker:
 
     def __init__(self, config, env_cfg: EnvConfig) -> None:
         self.config = config
-        self.env = make_env(env_cfg)
         self.writer = RecordingWriter(config.out, config.recorder_options(), index_every=0)
+        self.writer.start()  # a writer process's child starts while the env's scenes are made
+        self.env = make_env(env_cfg)
         self.node = node_of_current_worker()
 
     def node_id(self) -> str:

@@ -541,14 +541,21 @@ class RecordingWriter:
         episode = self._open[record_id] = self._episode(record_id, start, obs, first, policy, seed)
         return episode
 
+    def start(self) -> None:
+        """Start the writer thread or process now instead of with the first episode: a process's
+        child takes ~0.4 s to be ready (its imports and pyarrow's first use, bench/record_speed.py),
+        which then overlaps what the caller does next (making its envs) instead of stalling the
+        first episodes."""
+        if self.options.writer == "process" and self._process is None:
+            self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd, self.index_every > 0)
+        elif self.options.writer == "thread" and self._thread is None:
+            self._thread = WriterThread()
+
     def _episode(self, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord, policy: str, seed: int):
         """The episode's writer of the kind `options.writer` names."""
-        if self.options.writer == "process":
-            if self._process is None:
-                self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd, self.index_every > 0)
+        self.start()
+        if self._process is not None:
             return ProcessEpisode(self._process, record_id, start, obs, first, policy, seed)
-        if self._thread is None and self.options.writer == "thread":
-            self._thread = WriterThread()
         if self._thread is None:
             return EpisodeWriter(self.episodes_dir, record_id, start, obs, first, policy, self.options, seed,
                                  self._scene_headers)
