@@ -470,8 +470,9 @@ def test_one_serialized_stamp_fits_every_stamped_message():
         assert merged == direct and merged.timestamp.ToNanoseconds() == t_ns
 
 
-def test_the_auto_writer_is_the_process_only_for_long_recordings_of_small_frames():
+def test_the_auto_writer_is_the_process_in_one_local_process_where_the_log_is_used(monkeypatch):
     from objnav_data.env import EnvConfig
+    from objnav_data.recording import rollouts
     from objnav_data.recording.rollouts import RecordConfig
 
     def chosen(**kw) -> str:
@@ -480,11 +481,12 @@ def test_the_auto_writer_is_the_process_only_for_long_recordings_of_small_frames
         return RecordConfig(out="x", env=env, **kw).recorder_options().writer
 
     assert RecordConfig().writer == "auto"
-    assert chosen(episodes=1000) == "process" and chosen(episodes=5000, size=128) == "process"
-    assert chosen(episodes=999) == "thread"  # the child's start-up is more than a short recording saves
-    assert chosen(episodes=1000, size=224) == "thread"  # level there: no second interpreter for nothing
+    monkeypatch.setattr(rollouts, "ORDERED", True)
+    assert chosen(episodes=20, size=224) == "process" and chosen(episodes=5000, size=64) == "process"
     assert chosen(episodes=1000, workers=2) == "thread"  # the cores are the workers'
     assert chosen(episodes=1000, backend="ray") == "thread"
+    monkeypatch.setattr(rollouts, "ORDERED", False)  # every message would take the pipe
+    assert chosen(episodes=1000) == "thread"
     assert chosen(episodes=10, writer="process") == "process" and chosen(episodes=2000, writer="inline") == "inline"
     with pytest.raises(Exception, match="writer"):
         RecordConfig(writer="fast")
@@ -495,7 +497,9 @@ def test_recording_json_says_which_writer_auto_took(tmp_path):
 
     assert record_main(["--out", str(tmp_path / "r"), "--episodes", "2", "--size", "16", "--num-scenes", "1"]) == 0
     meta = json.loads((tmp_path / "r" / "recording.json").read_text())
-    assert meta["config"]["writer"] == "auto" and meta["writer"] == "thread"
+    from objnav_data.recording.step_log import ORDERED
+
+    assert meta["config"]["writer"] == "auto" and meta["writer"] == ("process" if ORDERED else "thread")
 
 
 @pytest.mark.parametrize("writer", ["inline", "thread", "process"])

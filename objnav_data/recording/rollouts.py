@@ -27,6 +27,7 @@ from objnav_data.progress import ProgressLine
 from objnav_data.ray_cluster import BACKENDS
 from objnav_data.recording.episode_job import record_episode
 from objnav_data.recording.schema import write_index
+from objnav_data.recording.step_log import ORDERED
 from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, WRITERS, RecorderOptions, RecordingWriter
 from objnav_data.typed_config import check, to_dict
 
@@ -34,8 +35,6 @@ SCENE_SOURCES = ("procedural", "robothor-2021")
 
 
 RECORD_WRITERS = ("auto", *WRITERS)
-AUTO_PROCESS_EPISODES = 1000  # `writer: auto` takes the writer process from this many episodes ...
-AUTO_PROCESS_PIXELS = 128 * 128  # ... of frames of at most this many pixels
 
 
 @dataclass(frozen=True)
@@ -88,16 +87,16 @@ class RecordConfig:
         return self.env
 
     def writer_choice(self) -> str:
-        """`writer`, with `auto` the writer process for a long recording of small frames in one local
-        process, else the writer thread. Measured (data/README.md, 2026-12-19): 2,000 random-policy
-        episodes at 64x64 took 4.7-4.9 s with the process against 6.1-7.2 s with the thread (4
-        rounds), level at 600 episodes, the thread ahead below (the child's interpreter takes ~1.5 s
-        to start); at 224x224 the two are level within this VM's noise."""
+        """`writer`, with `auto` the writer process for a recording in one local process where its
+        messages go through the shared log (x86-64: `step_log.ORDERED`), else the writer thread (the
+        workers have the cores; elsewhere every message takes the pipe). Measured (data/README.md,
+        2026-12-24, 3 runs each, wall time): 20 expert episodes at 224x224 1.99-2.17 s against the
+        thread's 1.98-2.12, 300 random ones 2.10-2.19 against 2.11-2.25, 1,000 3.35-3.51 against
+        3.43-3.83; 300 random 64x64 ones 1.93-1.95 against 1.89-2.03. The child starts while the
+        env's scenes are made (`RecordingWriter.start`)."""
         if self.writer != "auto":
             return self.writer
-        small = self.env.width * self.env.height <= AUTO_PROCESS_PIXELS
-        one = self.workers == 1 and self.backend == "local"
-        return "process" if small and one and self.episodes >= AUTO_PROCESS_EPISODES else "thread"
+        return "process" if self.workers == 1 and self.backend == "local" and ORDERED else "thread"
 
     def recorder_options(self) -> RecorderOptions:
         return RecorderOptions(self.image_codec, compression=self.compression, flush_every=self.flush_every,
@@ -126,10 +125,15 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
     caller still has those of the finished episodes). `lock_fd`: the owner's writer lock, when
     the owner is this process (`RecordingWriter`'s). `stop`: an event that, once set, ends the
     work after the episode in flight (a pool worker's Ctrl-C, which its parent decides)."""
-    env = make_env(env_cfg)
+    writer = RecordingWriter(config.out, config.recorder_options(), index_every=0, lock_fd=lock_fd)
+    writer.start()  # a writer process's child starts while the env's scenes are made
+    try:
+        env = make_env(env_cfg)
+    except BaseException:
+        writer.shutdown()
+        raise
     if queue is not None:
         queue.put(None)  # ready: progress rates count from here, not from scene generation
-    writer = RecordingWriter(config.out, config.recorder_options(), index_every=0, lock_fd=lock_fd)
     rows = [] if rows is None else rows
     try:
         for seq, k in jobs:
