@@ -11,8 +11,9 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
   right after a bare run, the median of `--rounds` such pairs (this VM's speed moves by a third
   within minutes, so a bare time taken once per round can be far from its neighbours');
 - reading back: steps/s decoded (frames and scalars) by the project's reader and by Minari;
-- the default writer's overhead on short episodes in a recording of 200 and of 1,000 episodes
-  (what a recording pays once against what each episode pays);
+- the default writer's (the thread's) and the writer process's overhead on short episodes in a
+  recording of 200 and of 1,000 episodes, the child's start included (what a recording pays once
+  against what each episode pays);
 - size and cost per step of the frame codecs and chunk compressions (raw/none, raw/zstd, raw/lz4,
   png, jpeg), for choosing the default, and of zstd's levels 1 (the writer's) and 3;
 - the writer's own work per step at 224x224 (raw frames, inline, on steps collected in memory
@@ -195,22 +196,25 @@ def interleaved(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
 
 
 def recording_length(size: int, lengths: tuple[int, ...], rounds: int, tmp: Path) -> None:
-    """The default writer on random-policy episodes in recordings of several lengths: what a
-    recording pays once (its close writes the index, ~10 ms; first files, first compressor) against
-    what every episode pays (the periodic index included, every 100 episodes up to 1,000)."""
+    """The default writer (the thread) and the writer process on random-policy episodes in
+    recordings of several lengths: what a recording pays once (its close writes the index; first
+    files, first compressor; the process's child starting, ~0.4 s) against what every episode pays
+    (the periodic index included, every 100 episodes up to 1,000)."""
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=250, width=size, height=size,
                    order="sequential")
     loop(env, 50, "random")
-    line = []
-    for n in lengths:
-        ratios = []
-        for r in range(rounds):
-            bare = timed(lambda: loop(env, n, "random"))
-            w = RecordingWriter(tmp / f"length{size}_{n}_{r}", RecorderOptions())
-            ratios.append(timed(lambda: (loop(env, n, "random", w), w.close())) / bare - 1)
-            shutil.rmtree(tmp / f"length{size}_{n}_{r}")
-        line.append(f"{n} episodes {100 * (statistics.median(ratios)):+.0f}%")
-    print(f"  {size}x{size} random, default writer (zstd, thread): {', '.join(line)}  (median of {rounds} pairs)")
+    for writer in ("thread", "process"):
+        line = []
+        for n in lengths:
+            ratios = []
+            for r in range(rounds):
+                bare = timed(lambda: loop(env, n, "random"))
+                w = RecordingWriter(tmp / f"length{size}_{n}_{r}", RecorderOptions(writer=writer))
+                ratios.append(timed(lambda: (loop(env, n, "random", w), w.close())) / bare - 1)
+                shutil.rmtree(tmp / f"length{size}_{n}_{r}")
+            line.append(f"{n} episodes {100 * (statistics.median(ratios)):+.0f}%")
+        label = "default writer (zstd, thread)" if writer == RecorderOptions().writer else f"writer {writer} (zstd)"
+        print(f"  {size}x{size} random, {label}: {', '.join(line)}  (median of {rounds} pairs)")
     env.close()
 
 
