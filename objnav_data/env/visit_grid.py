@@ -50,8 +50,8 @@ class VisitGrid:
                  vfov_deg: float, cam_y: float, max_range: float = 8.0) -> np.ndarray:
         """(n_grid,) bool: reachable cells whose floor is in view from this camera pose."""
         out = np.zeros(self.n_grid, bool)
-        (_compiled or _compile())(self.positions, self.index, self.origin[0], self.origin[1], self.cell, x, z, math.radians(yaw_deg),
-                  horizon_deg, hfov_deg, vfov_deg, cam_y, max_range, out)
+        (_compiled or _compile())(self.positions, self.index, self.origin[0], self.origin[1], self.cell, x, z,
+                                  math.radians(yaw_deg), horizon_deg, hfov_deg, vfov_deg, cam_y, max_range, out)
         return out
 
 

@@ -123,7 +123,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
                 start.grid, start.config = known[start.grid], known[start.config]  # sent as their keys
                 numbers[number] = (record_id, frame_shapes(obs))
                 writers[record_id] = (EpisodeWriter(directory, record_id, start, obs, first, policy, options,
-                                                                    seed, scene_headers), number)
+                                                    seed, scene_headers), number)
             elif kind == "index":
                 _index(index, message[1])
             elif kind == "abort" and message[1] in writers:

@@ -5,10 +5,11 @@ the stepping thread for this one. The stepping side copies each step's frames in
 the child maps (`frame_ring`) and publishes the step in a log of slots there (`step_log`): a single
 env's step packed, its episode's begin and end too, any other message (a vector env's step, one
 with policy outputs) pickled into the ring, or down a pipe when too large for it. The child writes
-the recording's index as well (`index`), so the stepping side builds no Arrow table. Neither side makes a syscall for the other in the
-steady state: the child naps on a timer when the log is empty, and tells how far it has read the
-ring and the log, and how many replies it has sent, in control words. A fresh interpreter takes
-~0.5-1.5 s to start (its imports alone, numba's among them, ~0.35 s).
+the recording's index as well (`index`), so the stepping side builds no Arrow table. Neither side
+makes a syscall for the other in the steady state: the child naps on a timer when the log is
+empty, and tells how far it has read the ring and the log, and how many replies it has sent, in
+control words. A fresh interpreter is ready ~0.4 s after its start (its imports ~0.17 s, pyarrow's
+first use ~0.1 s): `RecordingWriter.start` starts it before the envs are made.
 
 Crash safety: a message is the child's once published, so a kill of this process loses nothing it
 handed over (the child writes what the log holds, finishes those files, and leaves the episodes in
@@ -84,13 +85,15 @@ class WriterProcess:
         (`step_log.begin_fields`); otherwise pickled (an EpisodeStart pickled whole cost ~40 us, most
         of it the config)."""
         number, self._begun = self._begun, self._begun + 1
-        shapes = self._shapes if packable(obs, first, self._shapes) else packed_frames(obs, self._ring.capacity)
-        self._shapes = shapes  # most often the next episode's too
+        packed = packable(obs, first, self._shapes)  # the last episode's frame shapes: most often this one's too
+        shapes = self._shapes if packed else packed_frames(obs, self._ring.capacity)
+        packed = packed or packable(obs, first, shapes)
+        self._shapes = shapes
         self._episodes[record_id] = (number, shapes)
         self._take_in()
         grid, config = self._once(start.grid), self._once(start.config)
         fields = begin_fields(record_id, start, grid, config, shapes, obs["goal"], first, policy, seed) \
-            if packable(obs, first, shapes) else None
+            if packed else None
         if fields is not None and len(fields) * 4 <= self._ring.capacity:  # (else pickled whole, or piped)
             ring = self._ring
             rgb = self._place(ring, obs["rgb"])
