@@ -120,11 +120,13 @@ class RecordingInterrupted(KeyboardInterrupt):
 
 
 def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]], queue,
-            rows: list | None = None, lock_fd: int | None = None, stop=None) -> list[dict]:
+            rows: list | None = None, lock_fd: int | None = None, stop=None, index: bool = False) -> list[dict]:
     """Record `jobs`; their index rows, appended to `rows` as each episode ends (so an interrupted
     caller still has those of the finished episodes). `lock_fd`: the owner's writer lock, when
     the owner is this process (`RecordingWriter`'s). `stop`: an event that, once set, ends the
-    work after the episode in flight (a pool worker's Ctrl-C, which its parent decides)."""
+    work after the episode in flight (a pool worker's Ctrl-C, which its parent decides). `index`:
+    the only worker, so its writer writes the recording's index at the end (a writer process's
+    child, warm by then: in this process, pyarrow's first use took ~0.2 s of a 20-episode run)."""
     writer = RecordingWriter(config.out, config.recorder_options(), index_every=0, lock_fd=lock_fd)
     writer.start()  # a writer process's child starts while the env's scenes are made
     try:
@@ -143,7 +145,10 @@ def _worker(config: RecordConfig, env_cfg: EnvConfig, jobs: list[tuple[int, int]
             rows.append(row)
             if queue is not None:
                 queue.put((row["steps"], row["success"], row["spl"]))
-        writer.drain(last=True)  # every file written, every row's bytes known
+        if index:
+            writer.close()  # every file written, every row's bytes known, then the index
+        else:
+            writer.drain(last=True)  # every file written, every row's bytes known
     except KeyboardInterrupt:
         writer.drain()  # the finished episodes' files written (the one in flight stays a .part, or is
         rows += writer.whole_unfinished()  # whole where its last step was handed over before its row was taken)
@@ -237,7 +242,7 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
     elif config.workers == 1:
         rows = []
         try:
-            _worker(config, env_cfg, plan, _Callback(progress), rows, lock_fd)
+            _worker(config, env_cfg, plan, _Callback(progress), rows, lock_fd, index=True)
         except KeyboardInterrupt:  # the finished episodes indexed, so the recording needs no repair for them
             _interrupted(config, rows)
     else:
@@ -254,7 +259,8 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
                 _interrupted(config, [r for part in result.get() for r in part])
             rows = [r for part in result.get() for r in part]
     rows.sort(key=lambda r: r["record_id"])  # in plan order, whichever worker recorded what
-    write_index(Path(config.out), rows)
+    if config.backend == "ray" or config.workers > 1:  # (one local worker has written it)
+        write_index(Path(config.out), rows)
     seconds = time.perf_counter() - t0
     steps = sum(r["steps"] for r in rows)
     summary = {"episodes": len(rows), "steps": steps, "success": float(np.mean([r["success"] for r in rows])),

@@ -547,7 +547,7 @@ class RecordingWriter:
         which then overlaps what the caller does next (making its envs) instead of stalling the
         first episodes."""
         if self.options.writer == "process" and self._process is None:
-            self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd, self.index_every > 0)
+            self._process = WriterProcess(self.episodes_dir, self.options, self._lock_fd)
         elif self.options.writer == "thread" and self._thread is None:
             self._thread = WriterThread()
 

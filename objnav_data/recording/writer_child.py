@@ -98,10 +98,9 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
             break
         kind = message[0]
         if kind == "open":
-            directory, options, periodic = Path(message[1]), message[2], message[3]
+            directory, options = Path(message[1]), message[2]
             index = IndexFile(directory.parent)
-            if periodic:
-                _warm_index()
+            _warm_index()
             continue
         if kind == "known":
             known[message[1]] = message[2]
@@ -167,10 +166,10 @@ def _begin(values: tuple, ring: RingReader) -> tuple:
 
 def _warm_index() -> None:
     """pyarrow's first conversion of Python values imports pandas (~0.3 s with the rest of its first
-    use): done as the child starts, with its imports, for a recording with a periodic index. In the
-    first index, the stepping side waited for it on a full ring; in a thread beside the first
-    episodes, it made the child lag enough that the stepping side waited as well (recording +22%
-    against +15% over the bare loop, /tmp A/B at 224x224)."""
+    use): done as the child starts, with its imports (`RecordingWriter.start` starts the child
+    before the envs are made). In the first index, the stepping side waited for it on a full ring;
+    in a thread beside the first episodes, it made the child lag enough that the stepping side
+    waited as well (recording +22% against +15% over the bare loop, /tmp A/B at 224x224)."""
     import pyarrow.parquet as pq
 
     table = index_table([], "warm-up")

@@ -47,10 +47,9 @@ PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it (messages too l
 class WriterProcess:
     """A child process making the episode files of one recording directory, in order."""
 
-    def __init__(self, episodes_dir: str, options, lock_fd: int | None = None, periodic_index: bool = False) -> None:
+    def __init__(self, episodes_dir: str, options, lock_fd: int | None = None) -> None:
         """`lock_fd`: the recording's writer lock, held by the child as well, so that the lock
-        outlives this process while the child still writes (after a kill of this one).
-        `periodic_index`: the child will be asked for indexes as the recording goes (`index`)."""
+        outlives this process while the child still writes (after a kill of this one)."""
         # a fresh interpreter on the child's module (not multiprocessing's spawn, which re-imports
         # the caller's main script, nor a fork of a process running torch's threads)
         jobs_in, jobs_out = os.pipe()
@@ -77,7 +76,7 @@ class WriterProcess:
         self._heard = 0  # the child's replies read
         self._closed = False  # the child's last reply: every file of its closed
         self._ended = False  # close() has run
-        self._publish(("open", os.fspath(episodes_dir), options, periodic_index))
+        self._publish(("open", os.fspath(episodes_dir), options))
 
     def begin(self, record_id: str, start, obs: dict, first, policy: str, seed: int) -> None:
         """The episode's start: its grid and config each sent once (`_once`), then in the common case
