@@ -42,6 +42,8 @@ CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 _START = ("import runpy, sys; sys.path += [p for p in sys.argv.pop(1).split(__import__('os').pathsep) "
           f"if p not in sys.path]; runpy.run_module({CHILD!r}, run_name='__main__', alter_sys=True)")
 PIPE_BYTES = 1 << 20  # the pipe's buffer, where Linux allows it (messages too large for the ring)
+SPIN = 0.02  # seconds a wait for the child's reply polls its count before sleeping in the pipe: a reply
+# to a sleeping reader costs the child a wake-up and this process the time to be scheduled again
 
 
 class WriterProcess:
@@ -229,6 +231,10 @@ class WriterProcess:
         ring = self._ring
         try:
             while self._synced < until_synced or ring.replies > self._heard or (until_closed and not self._closed):
+                if ring.replies <= self._heard:  # waiting for it
+                    deadline = time.perf_counter() + SPIN
+                    while ring.replies <= self._heard and time.perf_counter() < deadline:
+                        pass
                 kind, value = self._replies_in.recv()
                 self._heard += 1
                 if kind == "error":
