@@ -587,10 +587,10 @@ class RecordingWriter:
         if self.index_every and self.episodes - self._indexed >= max(self.index_every, self._indexed // 10):
             self._indexed = self.episodes
             if self._process is not None:  # written by the child, after the episodes' files: no waiting for it
+                _fill_bytes(self._writing)  # the sizes the child has reported: those rows are done with here
+                self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]
                 new, self._new = self._new, []
                 self._process.index(new)
-                _fill_bytes(self._writing)  # the rows whose sizes the child has reported are done with
-                self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]
             elif self._thread is None:  # inline
                 self.drain()
                 self._index_new()
@@ -658,6 +658,7 @@ class RecordingWriter:
         try:
             child = self._process is not None
             if child:
+                _fill_bytes(self._writing)  # the sizes reported so far (the child knows the rest)
                 new, self._new = self._new, []
                 self._process.index(new)
             self.drain(last=True)

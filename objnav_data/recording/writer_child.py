@@ -124,7 +124,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
                 writers[record_id] = (EpisodeWriter(directory, record_id, start, obs, first, policy, options,
                                                     seed, scene_headers), number)
             elif kind == "index":
-                _index(index, message[1])
+                _index(index, message[1], written)
             elif kind == "abort" and message[1] in writers:
                 w, number = writers.pop(message[1])
                 del numbers[number]
@@ -179,12 +179,14 @@ def _warm_index() -> None:
         pass
 
 
-def _index(index: IndexFile, rows: list[dict]) -> None:
+def _index(index: IndexFile, rows: list[dict], written: dict) -> None:
     """The recording's index rewritten with `rows` added; their files are whole by now (their
-    episodes' ends came before), so a row without its `bytes` yet takes the file's size."""
+    episodes' ends came before), so a row without its `bytes` yet takes them from the sizes not
+    reported yet (`written`) or, reported after the row left, from its file."""
     for row in rows:
         if row["bytes"] is None:
-            row["bytes"] = os.stat(index.directory / row["file"]).st_size
+            found = written.get(row["record_id"])
+            row["bytes"] = found if found is not None else os.stat(index.directory / row["file"]).st_size
     index.add(rows)
     index.write()
 
