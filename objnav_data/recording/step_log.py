@@ -7,8 +7,8 @@ at its fields in the frame ring. Those fields are pickled as tuples of plain val
 steps, 12 us for a begin's against 45 for the records themselves, whose dataclass reducers run
 Python (marshal was no faster, and writes a numpy number as bytes without a word). Any other
 message is pickled into the frame ring and its slot says where; one too large for the ring goes
-down the pipe, and its slot says to read it there. Each side writes one control word: the stepping side the head (slots
-published), the child the tail (slots read).
+down the pipe, and its slot says to read it there. Each side writes one control word: the
+stepping side the head (slots published), the child the tail (slots read).
 
 A message is the child's once its slot is published: the head is stored after the slot's bytes
 (and the frames' before them), and on x86-64 other cores see stores in that order. Elsewhere

@@ -635,8 +635,10 @@ class RecordingWriter:
     @property
     def bytes(self) -> int:
         """Bytes of the episode files written so far (with a writer process: as it has reported them)."""
-        if self._process is not None or self._process_bytes is not None:
-            return self._process.bytes if self._process is not None else self._process_bytes
+        if self._process is not None:
+            return self._process.bytes
+        if self._process_bytes is not None:  # its child has ended
+            return self._process_bytes
         return self._index.bytes + sum(r["bytes"] or 0 for r in self._new)
 
     def drain(self, last: bool = False) -> None:

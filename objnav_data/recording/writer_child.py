@@ -143,13 +143,20 @@ def _step(values: tuple, end: bytes, numbers: dict, ring: RingReader) -> tuple:
     (_, number, action, goal, rgb_at, rgb_end, depth_at, depth_end, step, x, y, z, rotation, horizon, success,
      visible, seen, cell, visits, visited, n_grid, path_length, geodesic, reward, *breakdown) = values
     record_id, shapes = numbers[number]
-    obs = {"rgb": ring.take(RingArray(rgb_at, *shapes["rgb"], rgb_end)), "goal": goal}
-    if depth_end:
-        obs["depth"] = ring.take(RingArray(depth_at, *shapes["depth"], depth_end))
+    obs = _observation(ring, shapes, goal, rgb_at, rgb_end, depth_at, depth_end)
     record = StepRecord(step, (x, y, z), rotation, horizon, success, visible, seen, cell, visits, visited, n_grid,
                         path_length, None if math.isnan(geodesic) else geodesic, reward,
                         dict(zip(BREAKDOWN_KEYS, breakdown)), None)
     return ("step", record_id, action, obs, record, read_end(end) if end else None, None)
+
+
+def _observation(ring: RingReader, shapes: dict, goal: int, rgb_at: int, rgb_end: int, depth_at: int,
+                 depth_end: int) -> dict:
+    """A packed message's observation: its frames taken out of the ring (depth_end 0: no depth)."""
+    obs = {"rgb": ring.take(RingArray(rgb_at, *shapes["rgb"], rgb_end)), "goal": goal}
+    if depth_end:
+        obs["depth"] = ring.take(RingArray(depth_at, *shapes["depth"], depth_end))
+    return obs
 
 
 def _begin(values: tuple, ring: RingReader) -> tuple:
@@ -157,9 +164,7 @@ def _begin(values: tuple, ring: RingReader) -> tuple:
     out of the ring."""
     _, number, rgb_at, rgb_end, depth_at, depth_end, at, n, end = values
     record_id, start, shapes, goal, first, policy, seed = read_begin(ring.bytes_at(at, n))
-    obs = {"rgb": ring.take(RingArray(rgb_at, *shapes["rgb"], rgb_end)), "goal": goal}
-    if depth_end:
-        obs["depth"] = ring.take(RingArray(depth_at, *shapes["depth"], depth_end))
+    obs = _observation(ring, shapes, goal, rgb_at, rgb_end, depth_at, depth_end)
     ring.release(end)
     return ("begin", record_id, number, start, obs, first, policy, seed)
 

@@ -96,10 +96,8 @@ class WriterProcess:
         fields = begin_fields(record_id, start, grid, config, shapes, obs["goal"], first, policy, seed) \
             if packed else None
         if fields is not None and len(fields) * 4 <= self._ring.capacity:  # (else pickled whole, or piped)
-            ring = self._ring
-            rgb = self._place(ring, obs["rgb"])
-            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
-            at = ring.place_bytes(fields) or self._place(ring, np.frombuffer(fields, np.uint8))
+            rgb, depth = self._frames(obs, shapes)
+            at = self._ring.place_bytes(fields) or self._place(self._ring, np.frombuffer(fields, np.uint8))
             self._wait_for_log()
             self._log.begin(number, rgb, depth, at)
             return
@@ -125,16 +123,19 @@ class WriterProcess:
         number, shapes = self._episodes[record_id]
         tail = b"" if end is None else end_fields(end)
         if tail is not None and policy_out is None and packable(obs, record, shapes):
-            ring = self._ring
-            rgb = ring.place(obs["rgb"]) or self._place(ring, obs["rgb"])  # (None while the ring is full)
-            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
-            if self._log.full:
-                self._wait_for_log()
+            rgb, depth = self._frames(obs, shapes)
+            self._wait_for_log()
             self._log.step(number, action, obs["goal"], rgb, depth, record, tail)
         else:
             self._put(("step", record_id, action, obs, record, end, policy_out))
         if end is not None:
             del self._episodes[record_id]
+
+    def _frames(self, obs: dict, shapes: dict) -> tuple:
+        """A packed message's frames placed in the ring: the rgb frame's token and the depth's (None)."""
+        ring = self._ring
+        rgb = ring.place(obs["rgb"]) or self._place(ring, obs["rgb"])  # (None while the ring is full)
+        return rgb, self._place(ring, obs["depth"]) if "depth" in shapes else None
 
     def step_all(self, record_ids: list[str], actions, obs: dict, records: list, ends: list,
                  policy: dict | None) -> None:
