@@ -23,7 +23,7 @@ from pathlib import Path
 from objnav_data.env.records import StepRecord
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.frame_ring import RingArray, RingReader
-from objnav_data.recording.schema import IndexFile, index_table
+from objnav_data.recording.schema import IndexFile, index_table, parquet_bytes
 from objnav_data.recording.step_log import (BREAKDOWN_KEYS, K_BEGIN, K_PICKLED, K_STEP, LogReader, frame_shapes,
                                             read_begin, read_end)
 from objnav_data.recording.writer import EpisodeWriter, batch_row
@@ -174,14 +174,9 @@ def _warm_index() -> None:
     use): done as the child starts, with its imports (`RecordingWriter.start` starts the child
     before the envs are made). In the first index, the stepping side waited for it on a full ring;
     in a thread beside the first episodes, it made the child lag enough that the stepping side
-    waited as well (recording +22% against +15% over the bare loop, /tmp A/B at 224x224)."""
-    import pyarrow.parquet as pq
-
-    table = index_table([], "warm-up")
-    try:  # and its first write to a file (~4 ms more the first time): best effort, a warm-up
-        pq.write_table(table, os.devnull)
-    except OSError:
-        pass
+    waited as well (recording +22% against +15% over the bare loop, /tmp A/B at 224x224). Its first
+    Parquet file made too (~4 ms more the first time)."""
+    parquet_bytes(index_table([], "warm-up"))
 
 
 def _index(index: IndexFile, rows: list[dict], written: dict) -> None:

@@ -23,7 +23,7 @@ import os
 import pickle
 import subprocess
 import sys
-import threading
+import _thread
 import time
 from multiprocessing.connection import Connection
 
@@ -282,7 +282,7 @@ class WriterProcess:
     def close(self) -> None:
         """Write what is handed over, then end the child: once it says every file of its is closed
         (episodes in flight left as `.part` files). Its exit is not waited for, nor the shared memory
-        unmapped here (`_reap`, on a thread): an interpreter's teardown took 9-12 ms, a tenth of a
+        unmapped here (`_reap`, on a thread of its own): an interpreter's teardown took 9-12 ms, a tenth of a
         short recording's time (bench/record_speed.py), and the ring's unmapping ~1.3 ms."""
         if self._ended:
             return
@@ -295,8 +295,9 @@ class WriterProcess:
                 pass
         self._jobs.close()
         self._replies_in.close()
-        threading.Thread(target=_reap, args=(self._proc, self._ring, self._log), name="objnav-writer-reaper",
-                         daemon=True).start()
+        # a bare thread: `threading.Thread.start` waits until the thread runs, 0.3 ms when idle and
+        # 0.8-1.5 ms here as the child exits on the other core, against ~0.06 ms (bench/README.md)
+        _thread.start_new_thread(_reap, (self._proc, self._ring, self._log))
 
 
 def _reap(proc: subprocess.Popen, ring: RingWriter, log: LogWriter) -> None:
