@@ -427,7 +427,10 @@ class ProcessEpisode:
     def step(self, action: int, obs: dict, record: StepRecord, end: EpisodeEnd | None = None,
              policy_out: dict | None = None) -> bool:
         self._process.step(self.record_id, int(action), obs, record, end, policy_out)  # it copies them
-        return self.ended(record, end)
+        if end is None:  # (`ended`, written out: a call less a step)
+            return False
+        self._end, self._last = end, record
+        return True
 
     def ended(self, record: StepRecord, end: EpisodeEnd | None) -> bool:
         """Note a step handed over by other means (`RecordingWriter.step_all`); True at the end."""

@@ -119,12 +119,20 @@ class WriterProcess:
         of the ring each; no policy outputs or RND inputs) its frames go into the ring and the rest
         is packed into a slot of the log (`step_log`), its end's fields with it; otherwise the
         message is pickled."""
-        self._take_in()
+        # `_take_in`, `_frames` and `_wait_for_log` written out: 2-3 us less a 224x224 step between env
+        # steps (26.0-29.0 against 24.0-25.6 at the median, a /tmp A/B of 400 random-policy episodes)
+        if self._error is not None:
+            raise self._error
+        ring = self._ring
+        if ring.replies > self._heard:
+            self._replies()
         number, shapes = self._episodes[record_id]
         tail = b"" if end is None else end_fields(end)
         if tail is not None and policy_out is None and packable(obs, record, shapes):
-            rgb, depth = self._frames(obs, shapes)
-            self._wait_for_log()
+            rgb = ring.place(obs["rgb"]) or self._place(ring, obs["rgb"])
+            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
+            if self._log.full:
+                self._wait(lambda: not self._log.full)
             self._log.step(number, action, obs["goal"], rgb, depth, record, tail)
         else:
             self._put(("step", record_id, action, obs, record, end, policy_out))
