@@ -67,6 +67,14 @@ def shared_file(capacity: int) -> tuple[int, object]:
     return fd, keep
 
 
+def child_map(fd: int, size: int) -> mmap.mmap:
+    """The child's mapping of shared memory, its pages made at once where the OS can (Linux's
+    MAP_POPULATE): as the child starts, on its core, not at the stepping side's first write to each
+    (a 4 kB page's fault there ~4 us, a 224x224 frame on fresh pages ~150 us; a /tmp script,
+    2026-12-24). The stepping side's first touch of a page is then a minor fault."""
+    return mmap.mmap(fd, size, flags=mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0))
+
+
 def control_words(buffer, offset: int, n: int = 2) -> memoryview:
     """`n` aligned 8-byte words of shared memory at `offset`, each written by one process only:
     loads and stores of them are whole. A memoryview's item is a Python int (~25 ns a load against
@@ -146,7 +154,7 @@ class RingReader:
     """The child's side: arrays copied out of the ring, and how far it has read."""
 
     def __init__(self, fd: int, capacity: int) -> None:
-        self._map = mmap.mmap(fd, capacity + _CONTROL)
+        self._map = child_map(fd, capacity + _CONTROL)
         self._control = control_words(self._map, capacity)
 
     @property

@@ -31,7 +31,7 @@ import numpy as np
 from objnav_data.dataset.episodes import Episode
 from objnav_data.env.records import EpisodeEnd, EpisodeStart, StepRecord, TargetObject
 from objnav_data.env.rewards import BREAKDOWN_KEYS
-from objnav_data.recording.frame_ring import control_words, ring_bytes, shared_file
+from objnav_data.recording.frame_ring import child_map, control_words, ring_bytes, shared_file
 
 SLOTS = 4096  # messages the child may be behind by (the frame ring, ~55 224x224 frames, fills first)
 SLOT_BYTES = 256
@@ -57,9 +57,10 @@ class _Log:
     def __init__(self, fd: int | None = None) -> None:
         if fd is None:
             self.fd, self._keep = shared_file(SLOTS * SLOT_BYTES)
-        else:
+            self._map = mmap.mmap(self.fd, SLOTS * SLOT_BYTES + 64)
+        else:  # the child's
             self.fd, self._keep = fd, None
-        self._map = mmap.mmap(self.fd, SLOTS * SLOT_BYTES + 64)
+            self._map = child_map(self.fd, SLOTS * SLOT_BYTES + 64)
         self._control = control_words(self._map, SLOTS * SLOT_BYTES)  # head, tail
 
     def close(self) -> None:
