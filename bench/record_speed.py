@@ -1,9 +1,11 @@
 """Recording cost, in the regimes training meets, with Minari's DataCollector in the same run.
 
-Run: .venv/bin/python bench/record_speed.py [--rounds 3] [--long 12] [--short 200]
+Run: .venv/bin/python bench/record_speed.py [--rounds 3] [--wander 4] [--long 12] [--short 200]
 
-For 224x224 and 64x64 frames, long episodes (the expert, ~30-250 steps) and short ones (a
-random policy, ~5 steps: most episodes early in training), the same env, actions and reset seeds:
+For 224x224 and 64x64 frames, the regimes the issue measured (#18): long episodes (random moves,
+turns and looks that never Stop: 500 steps each, the step limit; an agent that has not learnt to
+stop yet) and short ones (a random policy, ~5 steps: most episodes early in training), and between
+them the expert's (~30 steps), the same env, actions and reset seeds:
 - overhead of `RecordingWriter` (raw frames, CRCs on; inline: chunks uncompressed and zstd; on the
   writer thread: zstd, lz4 and uncompressed; in the writer process, started before its timing:
   zstd) and of Minari's `DataCollector` (Arrow storage; its dataset written at the end
@@ -19,18 +21,19 @@ random policy, ~5 steps: most episodes early in training), the same env, actions
 - the writer's own work per step at 224x224 (raw frames, inline, on steps collected in memory
   first, so no env runs in the timing): what a writer off the stepping thread must fit beside the
   env's step on the second core;
-- the writer process's overhead with episodes interleaved (224x224 and 64x64, both regimes): each
-  episode run bare and recorded back to back, in alternating order, from cold frame caches, the
-  sums of each side compared, a fresh recording each round (its close included). The sides of a
-  pair are milliseconds apart, not seconds, so the weather moves them alike: steadier than pairs
-  of runs. The child's work on the other core overlaps the next bare episode too (a fake child that
-  read no frames changed nothing measurable, bench/README.md); not for the writer thread, whose
-  Python shares the GIL with the bare episodes;
+- the writer process's overhead with two envs in lockstep (224x224 and 64x64, each regime): the
+  same episode reset on two identical envs, then stepped by turns on the bare one and the recorded
+  one, the turn's order alternating, from cold frame caches, the sums of each side compared, a
+  fresh recording each round (its close included). The sides of a pair are a step apart, not
+  seconds (pairs of runs) or an episode (episodes interleaved, the estimator before it), so the
+  weather moves them alike. The child's work on the other core overlaps the bare env's steps too
+  (a fake child that read no frames changed nothing measurable, bench/README.md); not for the
+  writer thread, whose Python shares the GIL with the bare env;
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
   without its syscalls, and all of it, each paired with a bare run; and all of it with the two
   things changed in commit 4bde69d: the hand-off through a `queue.Queue` (now a deque the thread
   polls) and the render's ray walk letting the GIL go (now kept: `render.cast_rays`).
-Prints, never asserts. Target: overhead under 10% at 224x224 raw in both regimes.
+Prints, never asserts. Target: overhead under 10% at 224x224 raw in the long and the short regime.
 """
 
 from __future__ import annotations
@@ -67,9 +70,25 @@ def loop(env, n: int, policy: str, writer: RecordingWriter | None = None, seq0: 
     return sum(episode(env, k, policy, writer, seq0 + k) for k in range(n))
 
 
+class Wander:
+    """Random moves, turns and looks, never Stop: its episodes run to the step limit (500)."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, env) -> int:
+        names = env.unwrapped.action_names
+        return int(self.rng.integers(len(names) - 1))  # Stop is the last action
+
+
+def make_policy(policy: str, k: int):
+    """Episode `k`'s policy of the regime named: expert, random or wander."""
+    return ExpertPolicy() if policy == "expert" else RandomPolicy(k) if policy == "random" else Wander(k)
+
+
 def episode(env, k: int, policy: str, writer: RecordingWriter | None, seq: int) -> int:
     """Episode `k` with the policy named, recorded by `writer` (None: bare); its steps."""
-    pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
+    pi = make_policy(policy, k)
     obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
     ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=seq) if writer else None
     steps, done = 0, False
@@ -90,7 +109,7 @@ def minari_loop(env, n: int, policy: str, root: Path, tag: str) -> None:
 
     collector = minari.DataCollector(env, record_infos=False, data_format="arrow")
     for k in range(n):
-        pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
+        pi = make_policy(policy, k)
         collector.reset(options={"episode_index": k, "noise_seed": k})
         done = False
         while not done:
@@ -155,44 +174,73 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     env.close()
 
 
-def interleaved(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
-    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
-                   order="sequential")
+class Side:
+    """One env of `lockstep`'s pair: an episode reset, then stepped one action at a time, recorded by
+    `writer` (None: bare), its time summed."""
 
-    def timed_episode(k: int, writer: RecordingWriter | None) -> tuple[float, int]:
-        env.controller.clear_frame_cache()
+    def __init__(self, env, writer: RecordingWriter | None) -> None:
+        self.env, self.writer, self.seconds = env, writer, 0.0
+
+    def reset(self, k: int, policy: str) -> None:
         t0 = time.perf_counter()
-        steps = episode(env, k, policy, writer, k)
-        return time.perf_counter() - t0, steps
+        self.pi, self.done = make_policy(policy, k), False
+        obs, info = self.env.reset(options={"episode_index": k, "noise_seed": k})
+        if self.writer is not None:
+            self.ep = self.writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k)
+        self.seconds += time.perf_counter() - t0
 
-    for k in range(min(n, 20)):  # warm-up
-        timed_episode(k, None)
+    def step(self) -> int:
+        t0 = time.perf_counter()
+        a = self.pi(self.env)
+        obs, _, term, trunc, info = self.env.step(a)
+        self.done = term or trunc
+        if self.writer is not None:
+            self.ep.step(a, obs, info["record"], info.get("episode_end"))
+            if self.done:
+                self.writer.finished(self.ep)
+        self.seconds += time.perf_counter() - t0
+        return a
+
+
+def lockstep(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
+    """The writer process's overhead with two identical envs in lockstep: each episode reset on both,
+    then stepped on one (bare) and the other (recorded) by turns, the turn's order alternating; the
+    sides' sums compared, the close of a fresh recording each round included."""
+    envs = [make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
+                     order="sequential") for _ in range(2)]
+    for env in envs:  # warm-up: every scene built, the kernels compiled
+        loop(env, 1, policy)
+        for k in range(0, 240, 60):
+            env.reset(options={"episode_index": k})
     ratios, closes, steps = [], [], 0
     for r in range(rounds):
-        w = RecordingWriter(tmp / f"interleaved{size}{policy}{r}", RecorderOptions("raw", compression="zstd",
-                                                                                 writer="process"))
-        for k in range(3):  # its child started first, as in `regime`
-            timed_episode(n + k, w)
+        w = RecordingWriter(tmp / f"lockstep{size}{policy}{r}", RecorderOptions("raw", compression="zstd",
+                                                                              writer="process"))
+        loop(envs[1], 3, policy, w, seq0=n)  # its child started first, as in `regime`
         w.drain()
-        bare = recorded = 0.0
+        bare, recorded = Side(envs[0], None), Side(envs[1], w)
         steps = 0
         for k in range(n):
-            sides = (None, w) if k % 2 else (w, None)
-            for writer in sides:
-                dt, s = timed_episode(k, writer)
-                if writer is None:
-                    bare, steps = bare + dt, steps + s
-                else:
-                    recorded += dt
+            for env in envs:
+                env.controller.clear_frame_cache()
+            pair = (bare, recorded) if k % 2 else (recorded, bare)
+            for side in pair:
+                side.reset(k, policy)
+            while not bare.done:
+                pair = pair[::-1]
+                if pair[0].step() != pair[1].step() or bare.done != recorded.done:
+                    raise RuntimeError("the two sides of the lockstep took different actions")
+                steps += 1
         t0 = time.perf_counter()
         w.close()
         closing = time.perf_counter() - t0
-        ratios.append((recorded + closing) / bare - 1)
-        closes.append(closing / bare)
+        ratios.append((recorded.seconds + closing) / bare.seconds - 1)
+        closes.append(closing / bare.seconds)
     print(f"  {size}x{size} {policy:<6} ({n} episodes, {steps / n:.0f} steps each): writer process, zstd "
           f"{100 * statistics.median(ratios):+.1f}%, of which the close (once a recording) "
           f"{100 * statistics.median(closes):.1f}%  (rounds {' '.join(f'{100 * x:+.1f}' for x in ratios)})")
-    env.close()
+    for env in envs:
+        env.close()
 
 
 def recording_length(size: int, lengths: tuple[int, ...], rounds: int, tmp: Path) -> None:
@@ -264,7 +312,7 @@ def collect(env, n: int, policy: str) -> list:
     """`n` episodes' resets and steps as the writer takes them, frames copied."""
     episodes = []
     for k in range(n):
-        pi = ExpertPolicy() if policy == "expert" else RandomPolicy(k)
+        pi = make_policy(policy, k)
         obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
         ep = [(info["episode_start"], {key: np.array(v) for key, v in obs.items()}, info["record"])]
         done = False
@@ -433,6 +481,7 @@ def _handed_off(w: RecordingWriter, start, obs, first, policy: str, seq: int | N
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--wander", type=int, default=4, help="500-step episodes per round (the long regime)")
     ap.add_argument("--long", type=int, default=12, help="expert episodes per round")
     ap.add_argument("--short", type=int, default=200, help="random-policy episodes per round")
     args = ap.parse_args()
@@ -442,12 +491,14 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="objnav-bench-"))
     try:
         for size in (224, 64):
+            regime(size, "wander", args.wander, args.rounds, tmp)
             regime(size, "expert", args.long, args.rounds, tmp)
             regime(size, "random", args.short, args.rounds, tmp)
-        print(f"the writer process with episodes interleaved (median of {args.rounds + 2} rounds):")
+        print(f"the writer process, two envs in lockstep (median of {args.rounds + 2} rounds):")
         for size in (224, 64):
-            interleaved(size, "expert", args.long, args.rounds + 2, tmp)
-            interleaved(size, "random", args.short, args.rounds + 2, tmp)
+            lockstep(size, "wander", args.wander, args.rounds + 2, tmp)
+            lockstep(size, "expert", args.long, args.rounds + 2, tmp)
+            lockstep(size, "random", args.short, args.rounds + 2, tmp)
         print("recordings of short episodes, by length:")
         recording_length(224, (200, 1000), args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")
