@@ -19,11 +19,11 @@ closes)."""
 
 from __future__ import annotations
 
+import _thread
 import os
 import pickle
 import subprocess
 import sys
-import _thread
 import time
 from multiprocessing.connection import Connection
 
