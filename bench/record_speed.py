@@ -206,11 +206,12 @@ def lockstep(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     """The writer process's overhead with two identical envs in lockstep: each episode reset on both,
     then stepped on one (bare) and the other (recorded) by turns, the turn's order alternating; the
     sides' sums compared, the close of a fresh recording each round included."""
-    envs = [make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
+    scenes, per_scene = 4, 60
+    envs = [make_env(split="val", procedural_scenes=scenes, episodes_per_scene=per_scene, width=size, height=size,
                      order="sequential") for _ in range(2)]
     for env in envs:  # warm-up: every scene built, the kernels compiled
         loop(env, 1, policy)
-        for k in range(0, 240, 60):
+        for k in range(0, scenes * per_scene, per_scene):
             env.reset(options={"episode_index": k})
     ratios, closes, steps = [], [], 0
     for r in range(rounds):

@@ -239,7 +239,8 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
             rows, nodes = record_on_ray(config, env_cfg, plan, progress, log)
         except RayRecordingInterrupted as exc:
             _interrupted(config, exc.rows)
-    elif config.workers == 1:
+        write_index(Path(config.out), rows)
+    elif config.workers == 1:  # its writer writes the index
         rows = []
         try:
             _worker(config, env_cfg, plan, _Callback(progress), rows, lock_fd, index=True)
@@ -258,9 +259,8 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
                 stop.set()
                 _interrupted(config, [r for part in result.get() for r in part])
             rows = [r for part in result.get() for r in part]
-    rows.sort(key=lambda r: r["record_id"])  # in plan order, whichever worker recorded what
-    if config.backend == "ray" or config.workers > 1:  # (one local worker has written it)
         write_index(Path(config.out), rows)
+    rows.sort(key=lambda r: r["record_id"])  # in plan order, whichever worker recorded what
     seconds = time.perf_counter() - t0
     steps = sum(r["steps"] for r in rows)
     summary = {"episodes": len(rows), "steps": steps, "success": float(np.mean([r["success"] for r in rows])),

@@ -590,10 +590,7 @@ class RecordingWriter:
         if self.index_every and self.episodes - self._indexed >= max(self.index_every, self._indexed // 10):
             self._indexed = self.episodes
             if self._process is not None:  # written by the child, after the episodes' files: no waiting for it
-                _fill_bytes(self._writing)  # the sizes the child has reported: those rows are done with here
-                self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]
-                new, self._new = self._new, []
-                self._process.index(new)
+                self._index_in_child()
             elif self._thread is None:  # inline
                 self.drain()
                 self._index_new()
@@ -629,6 +626,15 @@ class RecordingWriter:
                 del self._open[record_id]
         return rows
 
+    def _index_in_child(self) -> None:
+        """The index with the rows not in it yet, written by the writer process's child after the
+        files before it; the rows whose sizes it has reported are done with here (the child fills
+        in the rest)."""
+        _fill_bytes(self._writing)
+        self._writing = [(e, row) for e, row in self._writing if row["bytes"] is None]
+        new, self._new = self._new, []
+        self._process.index(new)
+
     def _index_new(self) -> Path:
         """The index with every finished episode (after `drain()`: their files written)."""
         new, self._new = self._new, []
@@ -663,9 +669,7 @@ class RecordingWriter:
         try:
             child = self._process is not None
             if child:
-                _fill_bytes(self._writing)  # the sizes reported so far (the child knows the rest)
-                new, self._new = self._new, []
-                self._process.index(new)
+                self._index_in_child()
             self.drain(last=True)
             return self._index.path if child else self._index_new()
         finally:

@@ -127,8 +127,9 @@ class WriterProcess:
         if ring.replies > self._heard:
             self._replies()
         number, shapes = self._episodes[record_id]
-        tail = b"" if end is None else end_fields(end)
-        if tail is not None and policy_out is None and packable(obs, record, shapes):
+        packed = policy_out is None and packable(obs, record, shapes)
+        tail = (b"" if end is None else end_fields(end)) if packed else None  # None: the end does not fit
+        if tail is not None:
             rgb = ring.place(obs["rgb"]) or self._place(ring, obs["rgb"])
             depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
             if self._log.full:
@@ -290,8 +291,8 @@ class WriterProcess:
     def close(self) -> None:
         """Write what is handed over, then end the child: once it says every file of its is closed
         (episodes in flight left as `.part` files). Its exit is not waited for, nor the shared memory
-        unmapped here (`_reap`, on a thread of its own): an interpreter's teardown took 9-12 ms, a tenth of a
-        short recording's time (bench/record_speed.py), and the ring's unmapping ~1.3 ms."""
+        unmapped here (`_reap`, on a thread of its own): an interpreter's teardown took 9-12 ms, a
+        tenth of a short recording's time (bench/record_speed.py), and the ring's unmapping ~1.3 ms."""
         if self._ended:
             return
         self._ended = True
