@@ -100,6 +100,7 @@ def test_steps_packed_into_the_log_write_what_the_inline_writer_writes(tmp_path,
     steps = Recording(tmp_path / "inline").index.column("steps").to_pylist()
     assert len(packed) == (sum(steps) if step_log.ORDERED else 0)
     assert sum(bool(end) for end in packed) == (len(steps) if step_log.ORDERED else 0)  # each episode's end
+    assert all(end[0] == 0 for end in packed if end)  # coded (`step_log.END`), not pickled
     assert begun == (list(range(len(steps))) if step_log.ORDERED else [])
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
     assert data_main(["verify", str(tmp_path / "process")]) == 0
@@ -142,6 +143,28 @@ def test_an_end_too_long_for_its_slot_goes_pickled(tmp_path, monkeypatch):
     record_random(tmp_path / "inline", "inline", policy_out=False)
     assert ends and not any(ends) if step_log.ORDERED else not ends
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
+
+
+def test_an_end_with_names_other_than_the_envs_goes_pickled_in_its_slot(tmp_path, monkeypatch):
+    """An EpisodeEnd's difficulty and ended_by go coded in its step's slot when they are the env's
+    names; another name (a dataset's own difficulty) and a NaN path length go pickled there
+    instead, and the files are the inline writer's."""
+    from objnav_data.env import objectnav_env
+    from objnav_data.recording import step_log
+
+    real_end = objectnav_env.EpisodeEnd
+    monkeypatch.setattr(objectnav_env, "EpisodeEnd",
+                        lambda **kw: real_end(**{**kw, "difficulty": "very hard", "shortest_path_length": float("nan")}))
+    ends = []
+    step = step_log.LogWriter.step
+    monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (ends.append(a[-1]), step(self, *a))[1])
+    record_random(tmp_path / "process", "process", policy_out=False)
+    record_random(tmp_path / "inline", "inline", policy_out=False)
+    if step_log.ORDERED:
+        assert [end[0] for end in ends if end] == [0x80] * 6  # pickle's PROTO opcode, one end an episode
+    assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
+    summaries = [e.summary for e in Recording(tmp_path / "process").episodes(frames=False)]
+    assert all(s["shortest_path_length"] != s["shortest_path_length"] for s in summaries), summaries[0]  # NaN
 
 
 def test_a_frame_larger_than_the_ring_and_the_pipes_buffer_goes_whole(tmp_path, monkeypatch):

@@ -89,31 +89,39 @@ class RingWriter:
         self.capacity = capacity = capacity or CAPACITY
         self.fd, self._keep = shared_file(capacity)
         self._map = mmap.mmap(self.fd, capacity + _CONTROL)
-        self._control = control_words(self._map, capacity)  # how far the child has read, its replies sent
+        # how far the child has read, its replies sent (`released`, `replies`; read directly on a packed step's
+        # path, where a property's call is ~1.3k instructions)
+        self.control = control_words(self._map, capacity)
         self.head = 0  # ring positions (bytes, ever increasing): placed up to here
         self._floor = 0  # ... and nothing unread before here (where a jump to a lap's start began)
 
     @property
     def released(self) -> int:
         """Ring position up to which the child has taken the arrays out (or nothing was placed)."""
-        return max(self._control[0], self._floor)
+        return max(self.control[0], self._floor)
 
     @property
     def replies(self) -> int:
         """Replies the child has sent so far."""
-        return self._control[1]
+        return self.control[1]
 
     def place(self, array: np.ndarray) -> RingArray | None:
         """`array` copied into the ring, or None while the child has not read far enough for it
         (or ever, for an array larger than the ring)."""
-        offset = self._room(ring_bytes(array))
+        offset = self.put(array)
+        return None if offset is None else RingArray(offset, array.shape, array.dtype.str, self.head)
+
+    def put(self, array: np.ndarray) -> int | None:
+        """`place` without its token: the array's offset (its end is `head` now), or None. A packed
+        step's frames go this way (`step_log`)."""
+        offset = self._room((array.nbytes + _ALIGN - 1) // _ALIGN * _ALIGN)  # (`ring_bytes`, written out)
         if offset is None:
             return None
-        if array.ndim and array.size and array.flags.c_contiguous and array.dtype.isnative:  # 0.5 us less than numpy
-            self._map[offset:offset + array.nbytes] = array.data.cast("B")
+        if array.flags.c_contiguous and array.dtype.isnative:  # the array's own buffer: 0.8 us less than numpy
+            self._map[offset:offset + array.nbytes] = array
         else:
             np.copyto(np.ndarray(array.shape, array.dtype, buffer=self._map, offset=offset), array)
-        return RingArray(offset, array.shape, array.dtype.str, self.head)
+        return offset
 
     def place_bytes(self, data: bytes) -> RingArray | None:
         """`data` copied into the ring as `place` would a uint8 array of it (a pickled message; a
@@ -128,7 +136,7 @@ class RingWriter:
     def _room(self, size: int) -> int | None:
         """The offset of `size` bytes of the ring taken for the next array (None: not free yet)."""
         start = self.head
-        released = self.released
+        released = max(self.control[0], self._floor)  # (`released`, written out)
         empty = start == released  # the child has taken everything out
         if start % self.capacity and (empty or start % self.capacity + size > self.capacity):
             # on at the next lap: never across the end, and from the start whenever the ring is
@@ -142,7 +150,7 @@ class RingWriter:
         return start % self.capacity
 
     def close(self) -> None:
-        self._control.release()
+        self.control.release()
         self._map.close()
         if self._keep is None:
             os.close(self.fd)

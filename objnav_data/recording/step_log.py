@@ -38,12 +38,20 @@ SLOT_BYTES = 256
 ORDERED = platform.machine().lower() in ("x86_64", "amd64")  # stores seen in program order (TSO)
 K_STEP, K_PICKLED, K_PIPE, K_BEGIN = 1, 2, 3, 4
 _BREAKDOWN = operator.itemgetter(*BREAKDOWN_KEYS)  # a StepRecord's reward_breakdown, in STEP's order
+_N_BREAKDOWN = len(BREAKDOWN_KEYS)
 # kind, episode, action, goal, rgb (offset, end), depth (offset, end; end 0: none), then the StepRecord:
 # step, position, rotation, horizon, last_action_success, target_visible, target_seen, cell, cell_visits,
 # cells_visited, n_grid, path_length, geodesic_distance (NaN: None), reward, reward_breakdown; then the
 # bytes of the episode's end that follow in the slot (0: not its end)
 STEP = struct.Struct("<BIiqQQQQi3ddd???iiiiddd6dB")
 END_BYTES = SLOT_BYTES - STEP.size  # room for an EpisodeEnd's `end_fields`
+# 0, then an EpisodeEnd's success, spl, shortest_path_length (NaN: None), difficulty (an index into
+# _DIFFICULTIES), episode_length, return_total, ended_by (an index into _ENDED_BY)
+END = struct.Struct("<B?ddBqdB")
+_DIFFICULTIES = (None, "easy", "medium", "hard")
+_ENDED_BY = ("stop", "max_steps")
+_DIFFICULTY_CODE = {name: i for i, name in enumerate(_DIFFICULTIES)}
+_ENDED_BY_CODE = {name: i for i, name in enumerate(_ENDED_BY)}
 PICKLED = struct.Struct("<BQQQ")  # kind, offset in the frame ring, bytes, ring position after them
 # kind, episode, rgb (offset, end), depth (offset, end; end 0: none), its fields (offset in the ring,
 # bytes, ring position after them)
@@ -81,27 +89,37 @@ class LogWriter(_Log):
     def full(self) -> bool:
         return self.head - self._control[1] >= SLOTS
 
-    def step(self, episode: int, action: int, goal: int, rgb, depth, rec, end: bytes = b"") -> None:
-        """A step of one episode: its frames' ring tokens and its `StepRecord` packed into a slot,
-        and at its end the `end_fields` of its EpisodeEnd."""
+    def step(self, episode: int, action: int, goal: int, frames: tuple[int, int, int, int], rec,
+             end: bytes = b"") -> bool:
+        """A step of one episode: where its frames are in the ring (rgb's offset and end, depth's; an
+        end of 0: no depth) and its `StepRecord` packed into a slot, and at its end the
+        `end_fields` of its EpisodeEnd. False, and nothing done, while the log is full (`full`,
+        written out, as is `_publish`: the packed step's path)."""
+        head = self.head
+        if head - self._control[1] >= SLOTS:
+            return False
         x, y, z = rec.position
         g, b = rec.geodesic_distance, rec.reward_breakdown
-        at = self.head % SLOTS * SLOT_BYTES
-        STEP.pack_into(self._map, at, K_STEP, episode, action, goal, rgb.offset, rgb.end,
-                       depth.offset if depth is not None else 0, depth.end if depth is not None else 0, rec.step,
+        at = head % SLOTS * SLOT_BYTES
+        STEP.pack_into(self._map, at, K_STEP, episode, action, goal, *frames, rec.step,
                        x, y, z, rec.rotation, rec.horizon, rec.last_action_success, rec.target_visible,
                        rec.target_seen, rec.cell, rec.cell_visits, rec.cells_visited, rec.n_grid, rec.path_length,
                        math.nan if g is None else g, rec.reward, *_BREAKDOWN(b), len(end))
         if end:
             self._map[at + STEP.size:at + STEP.size + len(end)] = end
-        self._publish()
+        self.head = head = head + 1
+        self._control[0] = head  # after the slot's bytes
+        return True
 
-    def begin(self, episode: int, rgb, depth, fields) -> None:
-        """An episode's begin: its first frames' ring tokens and that of its `begin_fields`."""
-        BEGIN.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_BEGIN, episode, rgb.offset, rgb.end,
-                        depth.offset if depth is not None else 0, depth.end if depth is not None else 0,
+    def begin(self, episode: int, frames: tuple[int, int, int, int], fields) -> bool:
+        """An episode's begin: where its first frames are in the ring (as a step's) and the ring
+        token of its `begin_fields`; False, and nothing done, while the log is full (as `step`)."""
+        if self.head - self._control[1] >= SLOTS:
+            return False
+        BEGIN.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_BEGIN, episode, *frames,
                         fields.offset, fields.shape[0], fields.end)
         self._publish()
+        return True
 
     def pickled(self, token) -> None:
         """A pickled message, placed in the frame ring (`token`: its `RingArray`)."""
@@ -151,17 +169,24 @@ class LogReader(_Log):
         self._control[1] = self.tail
 
 
-def packable(obs: dict, rec, shapes: dict | None) -> bool:
-    """Whether a step goes packed: its episode's frames packable (`packed_frames`) and as at its
-    start, an int goal, the records' usual fields (no RND inputs)."""
-    if (shapes is None or rec.intrinsic_inputs is not None or type(obs.get("goal")) is not int
-            or len(obs) != len(shapes) + 1 or len(rec.reward_breakdown) != len(BREAKDOWN_KEYS)):
+def packable(obs: dict, rec, like: tuple | None) -> bool:
+    """Whether a step goes packed: its episode's frames packable and as at its start (`like`:
+    `frames_like` of its `packed_frames`), an int goal, the records' usual fields (no RND inputs)."""
+    if (like is None or rec.intrinsic_inputs is not None or type(obs.get("goal")) is not int
+            or len(obs) != len(like) + 1 or len(rec.reward_breakdown) != _N_BREAKDOWN):
         return False
-    for k, (shape, dtype) in shapes.items():
+    for k, shape, dtype in like:
         v = obs.get(k)
-        if type(v) is not np.ndarray or v.shape != shape or v.dtype.str != dtype:
+        if type(v) is not np.ndarray or v.shape != shape or v.dtype != dtype:
             return False
     return True
+
+
+def frames_like(shapes: dict | None) -> tuple | None:
+    """`packed_frames` as `packable` checks a step's frames against them: (key, shape, np.dtype)
+    with rgb first (a dtype's comparison, not its `.str`, which makes a string each time)."""
+    return None if shapes is None else tuple((k, shape, np.dtype(dtype)) for k, (shape, dtype) in sorted(
+        shapes.items(), key=lambda item: item[0] != "rgb"))
 
 
 def frame_shapes(obs: dict) -> dict:
@@ -198,10 +223,19 @@ def read_begin(fields: bytes) -> tuple:
 
 
 def end_fields(end: EpisodeEnd) -> bytes | None:
-    """An EpisodeEnd's fields pickled for its step's slot; None when they do not fit."""
-    data = pickle.dumps(_END(end), protocol=pickle.HIGHEST_PROTOCOL)
+    """An EpisodeEnd's fields for its step's slot, None when they do not fit: packed (`END`) when
+    its strings are the env's (~4k instructions less than a pickle), else pickled."""
+    length, difficulty, ended_by = end.shortest_path_length, end.difficulty, end.ended_by
+    if difficulty in _DIFFICULTY_CODE and ended_by in _ENDED_BY_CODE and (length is None or length == length):
+        return END.pack(0, end.success, end.spl, math.nan if length is None else length,
+                        _DIFFICULTY_CODE[difficulty], end.episode_length, end.return_total, _ENDED_BY_CODE[ended_by])
+    data = pickle.dumps(_END(end), protocol=pickle.HIGHEST_PROTOCOL)  # its first byte a PROTO opcode, never 0
     return data if len(data) <= END_BYTES else None
 
 
 def read_end(data: bytes) -> EpisodeEnd:
+    if data[0] == 0:
+        _, success, spl, length, difficulty, steps, total, ended_by = END.unpack(data)
+        return EpisodeEnd(success, spl, None if math.isnan(length) else length, _DIFFICULTIES[difficulty], steps,
+                          total, _ENDED_BY[ended_by])
     return EpisodeEnd(*pickle.loads(data))

@@ -556,7 +556,8 @@ class RecordingWriter:
 
     def _episode(self, record_id: str, start: EpisodeStart, obs: dict, first: StepRecord, policy: str, seed: int):
         """The episode's writer of the kind `options.writer` names."""
-        self.start()
+        if self._process is None and self._thread is None:  # (a call less an episode when started)
+            self.start()
         if self._process is not None:
             return ProcessEpisode(self._process, record_id, start, obs, first, policy, seed)
         if self._thread is None:

@@ -32,7 +32,8 @@ import numpy as np
 from objnav_data.env.records import EpisodeStart
 from objnav_data.errors import ObjnavError
 from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
-from objnav_data.recording.step_log import ORDERED, LogWriter, begin_fields, end_fields, packable, packed_frames
+from objnav_data.recording.step_log import (ORDERED, LogWriter, begin_fields, end_fields, frames_like, packable,
+                                            packed_frames)
 from objnav_data.recording.writer_thread import owned_array
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
@@ -68,9 +69,10 @@ class WriterProcess:
         os.close(replies_out)
         self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
         self._sent: dict[int, object] = {}  # id -> what `_once` has sent
-        self._episodes: dict[str, tuple[int, dict | None]] = {}  # record id in flight -> its number, `packed_frames`
+        self._episodes: dict[str, tuple[int, tuple | None]] = {}  # record id in flight -> its number, `frames_like`
         self._begun = 0  # episodes begun: the next one's number in the log
         self._shapes: dict | None = None  # the last episode's `packed_frames`
+        self._like: tuple | None = None  # ... as `frames_like`
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self.bytes = 0  # of the files the child has reported
         self._error: BaseException | None = None
@@ -86,20 +88,23 @@ class WriterProcess:
         (`step_log.begin_fields`); otherwise pickled (an EpisodeStart pickled whole cost ~40 us, most
         of it the config)."""
         number, self._begun = self._begun, self._begun + 1
-        packed = packable(obs, first, self._shapes)  # the last episode's frame shapes: most often this one's too
-        shapes = self._shapes if packed else packed_frames(obs, self._ring.capacity)
-        packed = packed or packable(obs, first, shapes)
-        self._shapes = shapes
-        self._episodes[record_id] = (number, shapes)
+        like = self._like  # the last episode's frames: most often this one's too
+        packed = packable(obs, first, like)
+        if not packed:
+            self._shapes = packed_frames(obs, self._ring.capacity)
+            self._like = like = frames_like(self._shapes)
+            packed = packable(obs, first, like)
+        self._episodes[record_id] = (number, like)
         self._take_in()
         grid, config = self._once(start.grid), self._once(start.config)
-        fields = begin_fields(record_id, start, grid, config, shapes, obs["goal"], first, policy, seed) \
+        fields = begin_fields(record_id, start, grid, config, self._shapes, obs["goal"], first, policy, seed) \
             if packed else None
         if fields is not None and len(fields) * 4 <= self._ring.capacity:  # (else pickled whole, or piped)
-            rgb, depth = self._frames(obs, shapes)
+            frames = self._frames(obs, like)
             at = self._ring.place_bytes(fields) or self._place(self._ring, np.frombuffer(fields, np.uint8))
-            self._wait_for_log()
-            self._log.begin(number, rgb, depth, at)
+            log = self._log
+            while not log.begin(number, frames, at):  # the log is full
+                self._wait(lambda: not log.full)
             return
         start = EpisodeStart(episode=start.episode, difficulty=start.difficulty, start_horizon=start.start_horizon,
                              noise_seed=start.noise_seed, grid=grid, targets=start.targets, config=config)  # keys
@@ -124,27 +129,31 @@ class WriterProcess:
         if self._error is not None:
             raise self._error
         ring = self._ring
-        if ring.replies > self._heard:
+        if ring.control[1] > self._heard:  # (`ring.replies`)
             self._replies()
-        number, shapes = self._episodes[record_id]
-        packed = policy_out is None and packable(obs, record, shapes)
+        number, like = self._episodes[record_id]
+        packed = policy_out is None and packable(obs, record, like)
         tail = (b"" if end is None else end_fields(end)) if packed else None  # None: the end does not fit
         if tail is not None:
-            rgb = ring.place(obs["rgb"]) or self._place(ring, obs["rgb"])
-            depth = self._place(ring, obs["depth"]) if "depth" in shapes else None
-            if self._log.full:
-                self._wait(lambda: not self._log.full)
-            self._log.step(number, action, obs["goal"], rgb, depth, record, tail)
+            if len(like) == 1:  # rgb alone
+                rgb = obs["rgb"]
+                at = ring.put(rgb)
+                frames = (at, ring.head, 0, 0) if at is not None else (*self._spot(ring, rgb), 0, 0)
+            else:
+                frames = self._frames(obs, like)
+            log = self._log
+            while not log.step(number, action, obs["goal"], frames, record, tail):  # the log is full
+                self._wait(lambda: not log.full)
         else:
             self._put(("step", record_id, action, obs, record, end, policy_out))
         if end is not None:
             del self._episodes[record_id]
 
-    def _frames(self, obs: dict, shapes: dict) -> tuple:
-        """A packed message's frames placed in the ring: the rgb frame's token and the depth's (None)."""
+    def _frames(self, obs: dict, like: tuple) -> tuple[int, int, int, int]:
+        """A packed message's frames put in the ring: the rgb frame's offset and end, the depth's
+        (0, 0: none)."""
         ring = self._ring
-        rgb = ring.place(obs["rgb"]) or self._place(ring, obs["rgb"])  # (None while the ring is full)
-        return rgb, self._place(ring, obs["depth"]) if "depth" in shapes else None
+        return (*self._spot(ring, obs["rgb"]), *(self._spot(ring, obs["depth"]) if len(like) == 2 else (0, 0)))
 
     def step_all(self, record_ids: list[str], actions, obs: dict, records: list, ends: list,
                  policy: dict | None) -> None:
@@ -169,9 +178,11 @@ class WriterProcess:
         self._publish(self._own(message))
 
     def _take_in(self) -> None:
-        """Before a message: the child's error raised, its replies read if its count says there are."""
-        self.check()
-        if self._ring.replies > self._heard:
+        """Before a message: the child's error raised, its replies read if its count says there are
+        (`check` and `ring.replies` written out: an episode's begin comes this way)."""
+        if self._error is not None:
+            raise self._error
+        if self._ring.control[1] > self._heard:
             self._replies()
 
     def _publish(self, message) -> None:
@@ -216,9 +227,14 @@ class WriterProcess:
         return RingRows(tuple(self._place(ring, row) for row in parts))
 
     def _place(self, ring: RingWriter, array: np.ndarray) -> RingArray:
-        while (token := ring.place(array)) is None:  # the child has not read that far yet
+        offset, end = self._spot(ring, array)
+        return RingArray(offset, array.shape, array.dtype.str, end)
+
+    def _spot(self, ring: RingWriter, array: np.ndarray) -> tuple[int, int]:
+        """`array` put in the ring, once there is room for it: its offset and end."""
+        while (offset := ring.put(array)) is None:  # the child has not read that far yet
             self._wait(lambda position=ring.released + 1: ring.released >= position)
-        return token
+        return offset, ring.head
 
     def _wait_for_log(self) -> None:
         if self._log.full:
