@@ -153,8 +153,8 @@ def test_an_end_with_names_other_than_the_envs_goes_pickled_in_its_slot(tmp_path
     from objnav_data.recording import step_log
 
     real_end = objectnav_env.EpisodeEnd
-    monkeypatch.setattr(objectnav_env, "EpisodeEnd",
-                        lambda **kw: real_end(**{**kw, "difficulty": "very hard", "shortest_path_length": float("nan")}))
+    odd = {"difficulty": "very hard", "shortest_path_length": float("nan")}
+    monkeypatch.setattr(objectnav_env, "EpisodeEnd", lambda **kw: real_end(**{**kw, **odd}))
     ends = []
     step = step_log.LogWriter.step
     monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (ends.append(a[-1]), step(self, *a))[1])

@@ -83,7 +83,7 @@ def _serve(jobs: Connection, replies: Connection, ring: RingReader, log: LogRead
         if kind == K_STEP:
             message = _step(*log.step(), numbers, ring)
         elif kind == K_BEGIN:
-            message = _begin(log.begin(), ring)
+            message = _begin(log.begin(), ring, known)
         elif kind == K_PICKLED:
             offset, n, end = log.pickled()
             message = ring.restore(pickle.loads(ring.bytes_at(offset, n)))
@@ -159,12 +159,12 @@ def _observation(ring: RingReader, shapes: dict, goal: int, rgb_at: int, rgb_end
     return obs
 
 
-def _begin(values: tuple, ring: RingReader) -> tuple:
+def _begin(values: tuple, ring: RingReader, known: dict) -> tuple:
     """A packed begin (`step_log.BEGIN`) as the message it stands for, its frames and fields taken
-    out of the ring."""
+    out of the ring (its frames' shapes among what was sent once, `known`)."""
     _, number, rgb_at, rgb_end, depth_at, depth_end, at, n, end = values
     record_id, start, shapes, goal, first, policy, seed = read_begin(ring.bytes_at(at, n))
-    obs = _observation(ring, shapes, goal, rgb_at, rgb_end, depth_at, depth_end)
+    obs = _observation(ring, known[shapes], goal, rgb_at, rgb_end, depth_at, depth_end)
     ring.release(end)
     return ("begin", record_id, number, start, obs, first, policy, seed)
 

@@ -97,8 +97,8 @@ class WriterProcess:
         self._episodes[record_id] = (number, like)
         self._take_in()
         grid, config = self._once(start.grid), self._once(start.config)
-        fields = begin_fields(record_id, start, grid, config, self._shapes, obs["goal"], first, policy, seed) \
-            if packed else None
+        fields = begin_fields(record_id, start, grid, config, self._once(self._shapes), obs["goal"], first, policy,
+                              seed) if packed else None
         if fields is not None and len(fields) * 4 <= self._ring.capacity:  # (else pickled whole, or piped)
             frames = self._frames(obs, like)
             at = self._ring.place_bytes(fields) or self._place(self._ring, np.frombuffer(fields, np.uint8))
