@@ -26,9 +26,14 @@ them the expert's (~30 steps), the same env, actions and reset seeds:
   one, the turn's order alternating, from cold frame caches, the sums of each side compared, a
   fresh recording each round (its close included). The sides of a pair are a step apart, not
   seconds (pairs of runs) or an episode (episodes interleaved, the estimator before it), so the
-  weather moves them alike. The child's work on the other core overlaps the bare env's steps too
-  (a fake child that read no frames changed nothing measurable, bench/README.md); not for the
-  writer thread, whose Python shares the GIL with the bare env;
+  weather moves them alike. The child's work on the other core overlaps the bare env's steps too,
+  and whatever slows an env beside the recorder (the frame's copy, the child reading the ring)
+  slows the bare one as much: it sees the recorder's calls, not the rest; not for the writer
+  thread, whose Python shares the GIL with the bare env;
+- the writer process as one env loop sees it (224x224 and 64x64; long and short episodes): a bare
+  run and a recorded one, their order alternating, the recorded run's time split into the
+  recorder's calls and the env's own steps and resets (which the recorder slows by a few percent:
+  bench/README.md, 2026-12-24 evening);
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
   without its syscalls, and all of it, each paired with a bare run; and all of it with the two
   things changed in commit 4bde69d: the hand-off through a `queue.Queue` (now a deque the thread
@@ -242,6 +247,71 @@ def lockstep(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
           f"{100 * statistics.median(closes):.1f}%  (rounds {' '.join(f'{100 * x:+.1f}' for x in ratios)})")
     for env in envs:
         env.close()
+
+
+class Parts:
+    """One run of `pairs_split`'s: the env's time (policy, steps, resets) and the recorder's calls
+    (begin, step, finished, the close) summed apart."""
+
+    def __init__(self, env, policy: str, n: int, writer: RecordingWriter | None) -> None:
+        self.env_s = self.recorder_s = 0.0
+        env.controller.clear_frame_cache()
+        for k in range(n):
+            t0 = time.perf_counter()
+            pi = make_policy(policy, k)
+            obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
+            t1 = time.perf_counter()
+            ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k) if writer else None
+            t2 = time.perf_counter()
+            self.env_s += t1 - t0
+            self.recorder_s += t2 - t1
+            done = False
+            while not done:
+                t0 = time.perf_counter()
+                a = pi(env)
+                obs, _, term, trunc, info = env.step(a)
+                done = term or trunc
+                t1 = time.perf_counter()
+                if ep is not None:
+                    ep.step(a, obs, info["record"], info.get("episode_end"))
+                    if done:
+                        writer.finished(ep)
+                self.env_s += t1 - t0
+                self.recorder_s += time.perf_counter() - t1
+        if writer is not None:
+            t0 = time.perf_counter()
+            writer.close()
+            self.recorder_s += time.perf_counter() - t0
+
+
+def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
+    """The writer process's overhead as one env loop sees it (a bare run and a recorded one, their
+    order alternating), split into the recorder's calls and the env's own slowdown (its steps and
+    resets, slower beside the recorder: the frame's copy and the child's reads share the caches).
+    `lockstep` steps both sides in one loop, which shares that slowdown between them: it sees the
+    recorder's calls only."""
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
+                   order="sequential")
+    loop(env, n, policy)  # warm-up
+    total, calls, slower = [], [], []
+    for r in range(pairs):
+        w = RecordingWriter(tmp / f"split{size}{policy}{r}", RecorderOptions("raw", compression="zstd",
+                                                                            writer="process"))
+        loop(env, 3, policy, w, seq0=n)  # its child started first, as in `regime`
+        w.drain()
+        os.sync()
+        if r % 2:
+            recorded, bare = Parts(env, policy, n, w), Parts(env, policy, n, None)
+        else:
+            bare, recorded = Parts(env, policy, n, None), Parts(env, policy, n, w)
+        total.append((recorded.env_s + recorded.recorder_s) / bare.env_s - 1)
+        calls.append(recorded.recorder_s / bare.env_s)
+        slower.append(recorded.env_s / bare.env_s - 1)
+    med = lambda v: 100 * statistics.median(v)  # noqa: E731
+    print(f"  {size}x{size} {policy:<6} ({n} episodes): writer process, zstd {med(total):+.1f}%: the recorder's calls "
+          f"{med(calls):+.1f}%, the env's own steps and resets {med(slower):+.1f}%  (median of {pairs} pairs; "
+          f"pairs {' '.join(f'{100 * x:+.0f}' for x in total)})")
+    env.close()
 
 
 def recording_length(size: int, lengths: tuple[int, ...], rounds: int, tmp: Path) -> None:
@@ -500,6 +570,10 @@ def main() -> None:
             lockstep(size, "wander", args.wander, args.rounds + 2, tmp)
             lockstep(size, "expert", args.long, args.rounds + 2, tmp)
             lockstep(size, "random", args.short, args.rounds + 2, tmp)
+        print(f"the writer process in one env loop, a bare run and a recorded one (median of {4 * args.rounds} pairs):")
+        for size in (224, 64):
+            pairs_split(size, "wander", args.wander, 4 * args.rounds, tmp)
+            pairs_split(size, "random", args.short, 4 * args.rounds, tmp)
         print("recordings of short episodes, by length:")
         recording_length(224, (200, 1000), args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")
