@@ -180,30 +180,39 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
 
 
 class Side:
-    """One env of `lockstep`'s pair: an episode reset, then stepped one action at a time, recorded by
-    `writer` (None: bare), its time summed."""
+    """One env stepped by `lockstep` or `pairs_split`: an episode reset, then stepped one action at a
+    time, recorded by `writer` (None: bare); the env's time (policy, steps, resets) and the
+    recorder's calls (begin, step, finished) summed apart."""
 
     def __init__(self, env, writer: RecordingWriter | None) -> None:
-        self.env, self.writer, self.seconds = env, writer, 0.0
+        self.env, self.writer, self.env_s, self.recorder_s = env, writer, 0.0, 0.0
+
+    @property
+    def seconds(self) -> float:
+        return self.env_s + self.recorder_s
 
     def reset(self, k: int, policy: str) -> None:
         t0 = time.perf_counter()
         self.pi, self.done = make_policy(policy, k), False
         obs, info = self.env.reset(options={"episode_index": k, "noise_seed": k})
+        t1 = time.perf_counter()
         if self.writer is not None:
             self.ep = self.writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k)
-        self.seconds += time.perf_counter() - t0
+        self.env_s += t1 - t0
+        self.recorder_s += time.perf_counter() - t1
 
     def step(self) -> int:
         t0 = time.perf_counter()
         a = self.pi(self.env)
         obs, _, term, trunc, info = self.env.step(a)
         self.done = term or trunc
+        t1 = time.perf_counter()
         if self.writer is not None:
             self.ep.step(a, obs, info["record"], info.get("episode_end"))
             if self.done:
                 self.writer.finished(self.ep)
-        self.seconds += time.perf_counter() - t0
+        self.env_s += t1 - t0
+        self.recorder_s += time.perf_counter() - t1
         return a
 
 
@@ -249,39 +258,20 @@ def lockstep(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
         env.close()
 
 
-class Parts:
-    """One run of `pairs_split`'s: the env's time (policy, steps, resets) and the recorder's calls
-    (begin, step, finished, the close) summed apart."""
-
-    def __init__(self, env, policy: str, n: int, writer: RecordingWriter | None) -> None:
-        self.env_s = self.recorder_s = 0.0
-        env.controller.clear_frame_cache()
-        for k in range(n):
-            t0 = time.perf_counter()
-            pi = make_policy(policy, k)
-            obs, info = env.reset(options={"episode_index": k, "noise_seed": k})
-            t1 = time.perf_counter()
-            ep = writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k) if writer else None
-            t2 = time.perf_counter()
-            self.env_s += t1 - t0
-            self.recorder_s += t2 - t1
-            done = False
-            while not done:
-                t0 = time.perf_counter()
-                a = pi(env)
-                obs, _, term, trunc, info = env.step(a)
-                done = term or trunc
-                t1 = time.perf_counter()
-                if ep is not None:
-                    ep.step(a, obs, info["record"], info.get("episode_end"))
-                    if done:
-                        writer.finished(ep)
-                self.env_s += t1 - t0
-                self.recorder_s += time.perf_counter() - t1
-        if writer is not None:
-            t0 = time.perf_counter()
-            writer.close()
-            self.recorder_s += time.perf_counter() - t0
+def alone(env, policy: str, n: int, writer: RecordingWriter | None) -> Side:
+    """`n` episodes in one env loop from cold frame caches, as a `Side` (the writer's close among the
+    recorder's calls)."""
+    side = Side(env, writer)
+    env.controller.clear_frame_cache()
+    for k in range(n):
+        side.reset(k, policy)
+        while not side.done:
+            side.step()
+    if writer is not None:
+        t0 = time.perf_counter()
+        writer.close()
+        side.recorder_s += time.perf_counter() - t0
+    return side
 
 
 def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
@@ -301,10 +291,10 @@ def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
         w.drain()
         os.sync()
         if r % 2:
-            recorded, bare = Parts(env, policy, n, w), Parts(env, policy, n, None)
+            recorded, bare = alone(env, policy, n, w), alone(env, policy, n, None)
         else:
-            bare, recorded = Parts(env, policy, n, None), Parts(env, policy, n, w)
-        total.append((recorded.env_s + recorded.recorder_s) / bare.env_s - 1)
+            bare, recorded = alone(env, policy, n, None), alone(env, policy, n, w)
+        total.append(recorded.seconds / bare.env_s - 1)
         calls.append(recorded.recorder_s / bare.env_s)
         slower.append(recorded.env_s / bare.env_s - 1)
     med = lambda v: 100 * statistics.median(v)  # noqa: E731

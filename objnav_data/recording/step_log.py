@@ -113,23 +113,30 @@ class LogWriter(_Log):
 
     def begin(self, episode: int, frames: tuple[int, int, int, int], fields) -> bool:
         """An episode's begin: where its first frames are in the ring (as a step's) and the ring
-        token of its `begin_fields`; False, and nothing done, while the log is full (as `step`)."""
-        if self.head - self._control[1] >= SLOTS:
+        token of its `begin_fields`. Like every message here, False and nothing done while the log
+        is full."""
+        if self.full:
             return False
         BEGIN.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_BEGIN, episode, *frames,
                         fields.offset, fields.shape[0], fields.end)
         self._publish()
         return True
 
-    def pickled(self, token) -> None:
+    def pickled(self, token) -> bool:
         """A pickled message, placed in the frame ring (`token`: its `RingArray`)."""
+        if self.full:
+            return False
         PICKLED.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_PICKLED, token.offset, token.shape[0], token.end)
         self._publish()
+        return True
 
-    def piped(self) -> None:
+    def piped(self) -> bool:
         """A message about to go down the pipe: the child reads it there, in its turn."""
+        if self.full:
+            return False
         self._map[self.head % SLOTS * SLOT_BYTES] = K_PIPE
         self._publish()
+        return True
 
     def _publish(self) -> None:
         self.head += 1

@@ -124,7 +124,7 @@ class WriterProcess:
         of the ring each; no policy outputs or RND inputs) its frames go into the ring and the rest
         is packed into a slot of the log (`step_log`), its end's fields with it; otherwise the
         message is pickled."""
-        # `_take_in`, `_frames` and `_wait_for_log` written out: 2-3 us less a 224x224 step between env
+        # `_take_in` and `_frames` written out: 2-3 us less a 224x224 step between env
         # steps (26.0-29.0 against 24.0-25.6 at the median, a /tmp A/B of 400 random-policy episodes)
         if self._error is not None:
             raise self._error
@@ -191,11 +191,13 @@ class WriterProcess:
         only the message lets the child read them) or where stores are not seen in order."""
         data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         token = self._ring.place_bytes(data) if ORDERED and len(data) * 4 <= self._ring.capacity else None
-        self._wait_for_log()
+        log = self._log
         if token is not None:
-            self._log.pickled(token)
+            while not log.pickled(token):  # the log is full
+                self._wait(lambda: not log.full)
             return
-        self._log.piped()  # first: a message larger than the pipe's buffer is sent only as the child reads it
+        while not log.piped():  # first: a message larger than the pipe's buffer is sent only as the child reads it
+            self._wait(lambda: not log.full)
         try:
             self._jobs.send_bytes(data)
         except (BrokenPipeError, ConnectionResetError, EOFError):
@@ -235,10 +237,6 @@ class WriterProcess:
         while (offset := ring.put(array)) is None:  # the child has not read that far yet
             self._wait(lambda position=ring.released + 1: ring.released >= position)
         return offset, ring.head
-
-    def _wait_for_log(self) -> None:
-        if self._log.full:
-            self._wait(lambda: not self._log.full)
 
     def _wait(self, ready) -> None:
         """Until `ready()`: the child is at work on what it has; a short nap between looks at its
