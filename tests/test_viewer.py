@@ -231,17 +231,31 @@ def _check_screenshot(path: Path) -> None:
     assert orange.sum() > 30, "no shortest path in the screenshot"
 
 
+def _spawn_viewer(scratch: Path):
+    """The native viewer, headless, with its scratch directory (rerun-data-*) under `scratch`: the
+    binary makes one in TMPDIR as it starts and leaves it there."""
+    import rerun as rr
+
+    os.environ.setdefault("WGPU_BACKEND", "vulkan")
+    old = os.environ.get("TMPDIR")
+    os.environ["TMPDIR"] = str(scratch)
+    try:
+        return rr.experimental.ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
+                                                  executable_path=rerun_cli())
+    finally:
+        if old is None:
+            del os.environ["TMPDIR"]
+        else:
+            os.environ["TMPDIR"] = old
+
+
 def _loaded_screenshot(rrd: Path, out: Path, timeline: str, ready=lambda img: True):
     """Open `rrd` in the native viewer with nothing set, wait until it has loaded (no source loading,
     the cursor at the end of `timeline`, and `ready(pixels)` of a screenshot), save that screenshot;
     the viewer's state then."""
     _needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
            "a Vulkan driver (Debian mesa-vulkan-drivers)")
-    import rerun as rr
-
-    os.environ.setdefault("WGPU_BACKEND", "vulkan")
-    viewer = rr.experimental.ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
-                                                 executable_path=rerun_cli())
+    viewer = _spawn_viewer(out.parent)
     try:
         viewer.open(str(rrd))
         deadline = time.time() + 60
@@ -263,13 +277,9 @@ def _loaded_screenshot(rrd: Path, out: Path, timeline: str, ready=lambda img: Tr
 def test_native_viewer_screenshot_at_a_step(recordings, tmp_path):
     _needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
            "a Vulkan driver (Debian mesa-vulkan-drivers)")
-    import rerun as rr
-
     rrd = tmp_path / "one.rrd"
     assert view_main([str(recordings / "expert"), "--limit", "1", "--save", str(rrd)]) == 0
-    os.environ.setdefault("WGPU_BACKEND", "vulkan")
-    viewer = rr.experimental.ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
-                                                 executable_path=rerun_cli())
+    viewer = _spawn_viewer(tmp_path)
     try:
         viewer.open(str(rrd))
         viewer.set_time("step", sequence=5, play_state="paused")
