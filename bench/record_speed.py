@@ -33,7 +33,8 @@ them the expert's (~30 steps), the same env, actions and reset seeds:
 - the writer process as one env loop sees it (224x224 and 64x64; long and short episodes): a bare
   run and a recorded one, their order alternating, the recorded run's time split into the
   recorder's calls and the env's own steps and resets (which the recorder slows by a few percent:
-  bench/README.md, 2026-12-24 evening);
+  bench/README.md, 2026-12-24 evening), and the calls one by one (a begin, a step, a finish, in us;
+  the close, once a recording, in ms);
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
   without its syscalls, and all of it, each paired with a bare run; and all of it with the two
   things changed in commit 4bde69d: the hand-off through a `queue.Queue` (now a deque the thread
@@ -181,11 +182,17 @@ def regime(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
 
 class Side:
     """One env stepped by `lockstep` or `pairs_split`: an episode reset, then stepped one action at a
-    time, recorded by `writer` (None: bare); the env's time (policy, steps, resets) and the
-    recorder's calls (begin, step, finished) summed apart."""
+    time, recorded by `writer` (None: bare); the env's time (policy, steps, resets) and each kind of
+    the recorder's calls (begin, step, finished; close, by `alone`) summed apart."""
 
     def __init__(self, env, writer: RecordingWriter | None) -> None:
-        self.env, self.writer, self.env_s, self.recorder_s = env, writer, 0.0, 0.0
+        self.env, self.writer, self.env_s = env, writer, 0.0
+        self.calls = dict.fromkeys(("begin", "step", "finished", "close"), 0.0)  # the recorder's, in seconds
+        self.episodes = self.steps = 0
+
+    @property
+    def recorder_s(self) -> float:
+        return sum(self.calls.values())
 
     @property
     def seconds(self) -> float:
@@ -199,7 +206,8 @@ class Side:
         if self.writer is not None:
             self.ep = self.writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k)
         self.env_s += t1 - t0
-        self.recorder_s += time.perf_counter() - t1
+        self.calls["begin"] += time.perf_counter() - t1
+        self.episodes += 1
 
     def step(self) -> int:
         t0 = time.perf_counter()
@@ -209,10 +217,13 @@ class Side:
         t1 = time.perf_counter()
         if self.writer is not None:
             self.ep.step(a, obs, info["record"], info.get("episode_end"))
-            if self.done:
-                self.writer.finished(self.ep)
+        t2 = time.perf_counter()
+        if self.writer is not None and self.done:
+            self.writer.finished(self.ep)
         self.env_s += t1 - t0
-        self.recorder_s += time.perf_counter() - t1
+        self.calls["step"] += t2 - t1
+        self.calls["finished"] += time.perf_counter() - t2
+        self.steps += 1
         return a
 
 
@@ -270,7 +281,7 @@ def alone(env, policy: str, n: int, writer: RecordingWriter | None) -> Side:
     if writer is not None:
         t0 = time.perf_counter()
         writer.close()
-        side.recorder_s += time.perf_counter() - t0
+        side.calls["close"] += time.perf_counter() - t0
     return side
 
 
@@ -283,7 +294,7 @@ def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
     env = make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
                    order="sequential")
     loop(env, n, policy)  # warm-up
-    total, calls, slower = [], [], []
+    total, calls, slower, parts = [], [], [], []
     for r in range(pairs):
         w = RecordingWriter(tmp / f"split{size}{policy}{r}", RecorderOptions("raw", compression="zstd",
                                                                             writer="process"))
@@ -297,10 +308,16 @@ def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
         total.append(recorded.seconds / bare.env_s - 1)
         calls.append(recorded.recorder_s / bare.env_s)
         slower.append(recorded.env_s / bare.env_s - 1)
+        c = recorded.calls
+        e = recorded.episodes
+        parts.append((c["begin"] / e, c["step"] / recorded.steps, c["finished"] / e, c["close"], bare.env_s / e))
     med = lambda v: 100 * statistics.median(v)  # noqa: E731
     print(f"  {size}x{size} {policy:<6} ({n} episodes): writer process, zstd {med(total):+.1f}%: the recorder's calls "
           f"{med(calls):+.1f}%, the env's own steps and resets {med(slower):+.1f}%  (median of {pairs} pairs; "
           f"pairs {' '.join(f'{100 * x:+.0f}' for x in total)})")
+    begin, step, finished, close, bare_episode = (statistics.median(v) for v in zip(*parts))
+    print(f"    the calls: a begin {begin * 1e6:.0f} us, a step {step * 1e6:.1f} us, a finish {finished * 1e6:.0f} us, "
+          f"the close {close * 1e3:.1f} ms a recording; the bare env {bare_episode * 1e6:.0f} us an episode (medians)")
     env.close()
 
 
