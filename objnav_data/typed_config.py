@@ -356,7 +356,14 @@ class UsageError(ObjnavError):
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse whose usage errors raise `UsageError` (one line, exit 2 from the CLI), no usage block."""
+    """argparse whose usage errors raise `UsageError` (one line, exit 2 from the CLI), no usage block.
+    Flags are taken whole, never abbreviated: `--replay DIR` was `--replay-batch DIR`, refused as
+    "replay.batch: takes a whole number", and a flag added later would make a script's abbreviation
+    ambiguous."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> typing.NoReturn:
         raise UsageError(f"{message} (see {self.prog} --help)")

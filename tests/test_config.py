@@ -76,6 +76,7 @@ def test_set_rejects_bad_items(item, message):
     (["--steps", "abc"], "steps: takes a whole number, got 'abc'"),
     (["--set", "ppo.entropy=0.1"], "unknown key; known: lr, lr_end"),
     (["--bogus-flag"], "unrecognized arguments: --bogus-flag"),
+    (["--replay", "rec"], "unrecognized arguments: --replay "),  # not --replay-batch, abbreviated
     (["--until-update", "0"], "--until-update 0: must be at least 1"),
 ])
 def test_train_command_line_errors_are_one_line_exit_2(argv, message, capsys):
