@@ -316,8 +316,10 @@ def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
           f"{med(calls):+.1f}%, the env's own steps and resets {med(slower):+.1f}%  (median of {pairs} pairs; "
           f"pairs {' '.join(f'{100 * x:+.0f}' for x in total)})")
     begin, step, finished, close, bare_episode = (statistics.median(v) for v in zip(*parts))
+    closing = statistics.median(p[3] / (p[4] * n) for p in parts)
     print(f"    the calls: a begin {begin * 1e6:.0f} us, a step {step * 1e6:.1f} us, a finish {finished * 1e6:.0f} us, "
-          f"the close {close * 1e3:.1f} ms a recording; the bare env {bare_episode * 1e6:.0f} us an episode (medians)")
+          f"the close {close * 1e3:.1f} ms a recording ({100 * closing:.1f}% of this one of {n} episodes); the bare "
+          f"env {bare_episode * 1e6:.0f} us an episode (medians)")
     env.close()
 
 
