@@ -310,13 +310,13 @@ def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
         slower.append(recorded.env_s / bare.env_s - 1)
         c = recorded.calls
         e = recorded.episodes
-        parts.append((c["begin"] / e, c["step"] / recorded.steps, c["finished"] / e, c["close"], bare.env_s / e))
+        parts.append((c["begin"] / e, c["step"] / recorded.steps, c["finished"] / e, c["close"], bare.env_s / e,
+                      c["close"] / bare.env_s))
     med = lambda v: 100 * statistics.median(v)  # noqa: E731
     print(f"  {size}x{size} {policy:<6} ({n} episodes): writer process, zstd {med(total):+.1f}%: the recorder's calls "
           f"{med(calls):+.1f}%, the env's own steps and resets {med(slower):+.1f}%  (median of {pairs} pairs; "
           f"pairs {' '.join(f'{100 * x:+.0f}' for x in total)})")
-    begin, step, finished, close, bare_episode = (statistics.median(v) for v in zip(*parts))
-    closing = statistics.median(p[3] / (p[4] * n) for p in parts)
+    begin, step, finished, close, bare_episode, closing = (statistics.median(v) for v in zip(*parts))
     print(f"    the calls: a begin {begin * 1e6:.0f} us, a step {step * 1e6:.1f} us, a finish {finished * 1e6:.0f} us, "
           f"the close {close * 1e3:.1f} ms a recording ({100 * closing:.1f}% of this one of {n} episodes); the bare "
           f"env {bare_episode * 1e6:.0f} us an episode (medians)")
