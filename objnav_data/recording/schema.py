@@ -35,6 +35,8 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap_protobuf.schema import build_file_descriptor_set
 
+from objnav_data.dataset.task import DIFFICULTIES
+
 _F = descriptor_pb2.FieldDescriptorProto
 _TYPES = {"double": _F.TYPE_DOUBLE, "float": _F.TYPE_FLOAT, "int32": _F.TYPE_INT32, "int64": _F.TYPE_INT64,
           "uint32": _F.TYPE_UINT32, "bool": _F.TYPE_BOOL, "string": _F.TYPE_STRING}
@@ -117,7 +119,7 @@ def summary_message(*, success: bool, spl: float, path_length: float, steps: int
 
 
 # ----- the index: one row per episode file (index.parquet) -----
-DIFFICULTY_ORDER = ("easy", "medium", "hard")
+DIFFICULTY_ORDER = DIFFICULTIES
 # an ordered dictionary: sorts easy < medium < hard in pyarrow and polars, not alphabetically
 DIFFICULTY_TYPE = pa.dictionary(pa.int8(), pa.string(), ordered=True)
 ID_COLUMNS = ("recording_id", "episode_uid")  # the recording's id; recording_id/record_id, unique across recordings

@@ -29,6 +29,7 @@ import struct
 import numpy as np
 
 from objnav_data.dataset.episodes import Episode
+from objnav_data.dataset.task import DIFFICULTIES
 from objnav_data.env.records import EpisodeEnd, EpisodeStart, StepRecord, TargetObject
 from objnav_data.env.rewards import BREAKDOWN_KEYS
 from objnav_data.recording.frame_ring import child_map, control_words, ring_bytes, shared_file
@@ -48,7 +49,7 @@ END_BYTES = SLOT_BYTES - STEP.size  # room for an EpisodeEnd's `end_fields`
 # 0, then an EpisodeEnd's success, spl, shortest_path_length (NaN: None), difficulty (an index into
 # _DIFFICULTIES), episode_length, return_total, ended_by (an index into _ENDED_BY)
 END = struct.Struct("<B?ddBqdB")
-_DIFFICULTIES = (None, "easy", "medium", "hard")
+_DIFFICULTIES = (None, *DIFFICULTIES)  # None: an episode without one (the test split)
 _ENDED_BY = ("stop", "max_steps")
 _DIFFICULTY_CODE = {name: i for i, name in enumerate(_DIFFICULTIES)}
 _ENDED_BY_CODE = {name: i for i, name in enumerate(_ENDED_BY)}
