@@ -35,6 +35,11 @@ them the expert's (~30 steps), the same env, actions and reset seeds:
   recorder's calls and the env's own steps and resets (which the recorder slows by a few percent:
   bench/README.md, 2026-12-24 evening), and the calls one by one (a begin, a step, a finish, in us;
   the close, once a recording, in ms);
+- the same at a finer grain (`chunks`): one env loop, bare and recorded by turns a few episodes at
+  a time (20 random-policy episodes, ~30 ms; one 500-step episode), each recorded chunk against
+  the bare chunks either side, so that this VM's swings (single pairs of runs -29% to +105%)
+  move both sides alike: four runs of it agreed within 1.5 points where 12 pairs of runs did not
+  within 7 (bench/README.md, 2026-12-24, late night); the close not included;
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
   without its syscalls, and all of it, each paired with a bare run; and all of it with the two
   things changed in commit 4bde69d: the hand-off through a `queue.Queue` (now a deque the thread
@@ -185,8 +190,8 @@ class Side:
     time, recorded by `writer` (None: bare); the env's time (policy, steps, resets) and each kind of
     the recorder's calls (begin, step, finished; close, by `alone`) summed apart."""
 
-    def __init__(self, env, writer: RecordingWriter | None) -> None:
-        self.env, self.writer, self.env_s = env, writer, 0.0
+    def __init__(self, env, writer: RecordingWriter | None, seq0: int = 0) -> None:
+        self.env, self.writer, self.env_s, self.seq0 = env, writer, 0.0, seq0
         self.calls = dict.fromkeys(("begin", "step", "finished", "close"), 0.0)  # the recorder's, in seconds
         self.episodes = self.steps = 0
 
@@ -204,7 +209,7 @@ class Side:
         obs, info = self.env.reset(options={"episode_index": k, "noise_seed": k})
         t1 = time.perf_counter()
         if self.writer is not None:
-            self.ep = self.writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=k)
+            self.ep = self.writer.begin(info["episode_start"], obs, info["record"], policy=policy, seq=self.seq0 + k)
         self.env_s += t1 - t0
         self.calls["begin"] += time.perf_counter() - t1
         self.episodes += 1
@@ -320,6 +325,48 @@ def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
     print(f"    the calls: a begin {begin * 1e6:.0f} us, a step {step * 1e6:.1f} us, a finish {finished * 1e6:.0f} us, "
           f"the close {close * 1e3:.1f} ms a recording ({100 * closing:.1f}% of this one of {n} episodes); the bare "
           f"env {bare_episode * 1e6:.0f} us an episode (medians)")
+    env.close()
+
+
+def chunks(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
+    """The writer process's overhead in one env loop, bare and recorded by turns `n` episodes at a
+    time (bare, recorded, bare: the same episodes, from cold frame caches), each recorded chunk
+    against the mean of the bare ones either side, split as `pairs_split`'s: the pairs of runs, at
+    a finer grain. One recording takes every recorded chunk; it is drained after each (untimed), so
+    the child's backlog never runs beside a bare chunk: a recording pays it once, in its close
+    (`pairs_split` and `lockstep` time that)."""
+    env = make_env(split="val", procedural_scenes=4, episodes_per_scene=60, width=size, height=size,
+                   order="sequential")
+    loop(env, n, policy)  # warm-up
+    w = RecordingWriter(tmp / f"chunks{size}{policy}", RecorderOptions("raw", compression="zstd", writer="process"))
+    loop(env, 3, policy, w, seq0=rounds * n)  # its child started first, as in `regime`
+    w.drain()
+
+    def run(writer: RecordingWriter | None, seq0: int = 0) -> Side:
+        side = Side(env, writer, seq0)
+        env.controller.clear_frame_cache()
+        for k in range(n):
+            side.reset(k, policy)
+            while not side.done:
+                side.step()
+        return side
+
+    total, calls, slower = [], [], []
+    for r in range(rounds):
+        before = run(None)
+        recorded = run(w, r * n)
+        w.drain()
+        after = run(None)
+        bare = (before.env_s + after.env_s) / 2
+        total.append(recorded.seconds / bare - 1)
+        calls.append(recorded.recorder_s / bare)
+        slower.append(recorded.env_s / bare - 1)
+    w.close()
+    q = statistics.quantiles(total, n=4)
+    med = lambda v: 100 * statistics.median(v)  # noqa: E731
+    print(f"  {size}x{size} {policy:<6} ({rounds} rounds of {n} episodes): writer process, zstd {med(total):+.1f}% "
+          f"(quartiles {100 * q[0]:+.1f} {100 * q[2]:+.1f}): the recorder's calls {med(calls):+.1f}%, the env's own "
+          f"steps and resets {med(slower):+.1f}%; the close not included")
     env.close()
 
 
@@ -583,6 +630,10 @@ def main() -> None:
         for size in (224, 64):
             pairs_split(size, "wander", args.wander, 4 * args.rounds, tmp)
             pairs_split(size, "random", args.short, 4 * args.rounds, tmp)
+        print("the writer process in one env loop, bare and recorded by turns a few episodes at a time (medians):")
+        for size in (224, 64):
+            chunks(size, "wander", 1, 15 * args.rounds, tmp)
+            chunks(size, "random", 20, 100 * args.rounds, tmp)
         print("recordings of short episodes, by length:")
         recording_length(224, (200, 1000), args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")
