@@ -404,3 +404,18 @@ def test_demo_recordings_are_made_again_on_a_second_run(tmp_path, capsys):
     assert "replacing the earlier demo's" in capsys.readouterr().out
     assert Recording(tmp_path / "recording-expert").index.num_rows == 4  # the demo's own 4 episodes, 224x224
     assert (tmp_path / "trajectories_expert_vs_random.png") in written
+
+
+def test_demo_refuses_bad_input_in_one_line_before_any_work(tmp_path, capsys):
+    """`make demo OUT=...` naming a file, or a mistyped flag: one line, exit 2, nothing written."""
+    from viewers.demo import main as demo_main
+
+    a_file = tmp_path / "a-file"
+    a_file.write_text("mine")
+    assert demo_main(["--out", str(a_file)]) == 2
+    assert demo_main(["--outt", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"objnav-demo: error: --out {a_file}: exists and is not a directory; choose another path",
+                   "objnav-demo: error: unrecognized arguments: --outt " + str(tmp_path / "x")
+                   + " (see objnav-demo --help)"]
+    assert a_file.read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]

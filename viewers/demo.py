@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 from pathlib import Path
@@ -16,6 +15,8 @@ from pathlib import Path
 from objnav_data.cli import lengths, splits
 from objnav_data.dataset.episodes import default_dataset_dir
 from objnav_data.errors import ObjnavError
+from objnav_data.output_paths import output_dir
+from objnav_data.typed_config import OneLineParser
 
 
 def analyse_robothor(dataset_dir: Path, out: Path) -> list[Path]:
@@ -68,13 +69,14 @@ def record_and_view(out: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="objnav-demo")
+    parser = OneLineParser(prog="objnav-demo")
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--dataset", type=Path, default=None, help="RoboTHOR 2021 dataset directory")
-    args = parser.parse_args(argv)
-    dataset_dir = args.dataset or default_dataset_dir()
     written: list[Path] = []
-    try:
+    try:  # bad input, one line and exit 2, before any work (`make demo OUT=...` names a file, say)
+        args = parser.parse_args(argv)
+        output_dir(args.out, "--out")
+        dataset_dir = args.dataset or default_dataset_dir()
         if dataset_dir is None:
             print("RoboTHOR 2021 episodes not found: fetch them with\n"
                   "  .venv/bin/objnav-data fetch robothor-2021 --dest data/robothor-2021\n"
