@@ -68,7 +68,8 @@ from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy, RandomPolicy
 from objnav_data.recording.reader import Recording
 from objnav_data.recording.mcap_write import McapWriter
-from objnav_data.recording.writer import RecorderOptions, RecordingWriter, index_row
+from objnav_data.recording.episode_writer import index_row
+from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 from objnav_data.recording import writer_thread
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread
 from on_demand import have  # bench/, the script's directory

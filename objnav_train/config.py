@@ -12,7 +12,7 @@ from typing import ClassVar
 from objnav_data.env import EnvConfig
 from objnav_data.env.config import SPLITS
 from objnav_data.env.vector import MODES as VECTOR_MODES
-from objnav_data.recording.writer import WRITERS
+from objnav_data.recording.options import WRITERS
 from objnav_data.ray_cluster import BACKENDS
 from objnav_data.typed_config import check, config_of, from_dict, load_yaml, read_yaml, save_yaml, to_dict
 

@@ -7,7 +7,9 @@ import sys
 
 import numpy as np
 
-from objnav_data.recording.writer import EpisodeWriter, RecorderOptions, RecordingWriter
+from objnav_data.recording.episode_writer import EpisodeWriter
+from objnav_data.recording.options import RecorderOptions
+from objnav_data.recording.writer import RecordingWriter
 
 
 class TrainingRecorder:

@@ -458,7 +458,7 @@ def test_progress_redraws_on_a_terminal_and_writes_lines_elsewhere(monkeypatch):
 def test_one_serialized_stamp_fits_every_stamped_message():
     """The writer encodes a step's time once and appends it to each message (protobuf merges
     concatenated fields): that holds while `timestamp` is field 1 of every schema it stamps."""
-    from objnav_data.recording.writer import STAMPED, stamp
+    from objnav_data.recording.episode_messages import STAMPED, stamp
 
     t_ns = 1_765_000_000_123_456_789
     for cls in STAMPED:

@@ -1,6 +1,7 @@
 """Recordings: one MCAP file per episode plus a Parquet index.
 
-`schema` (messages, index columns, summary), `writer` (the recorder), `reader` (`Recording`),
+`schema` (messages, index columns, summary), `writer` (the recorder; its `options`, and
+`episode_writer` with `episode_messages` for each episode's file), `reader` (`Recording`),
 `repair` (verify and repair), `rollouts` (`objnav-record`'s engine), and the MCAP layer
 (`mcap_write`, `mcap_scan`). The package exports the reader's API.
 """

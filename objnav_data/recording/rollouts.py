@@ -28,7 +28,8 @@ from objnav_data.ray_cluster import BACKENDS
 from objnav_data.recording.episode_job import record_episode
 from objnav_data.recording.schema import write_index
 from objnav_data.recording.step_log import ORDERED
-from objnav_data.recording.writer import COMPRESSIONS, IMAGE_CODECS, WRITERS, RecorderOptions, RecordingWriter
+from objnav_data.recording.options import COMPRESSIONS, IMAGE_CODECS, WRITERS, RecorderOptions
+from objnav_data.recording.writer import RecordingWriter
 from objnav_data.typed_config import check, to_dict
 
 SCENE_SOURCES = ("procedural", "robothor-2021")

@@ -26,7 +26,7 @@ from objnav_data.recording.frame_ring import RingArray, RingReader
 from objnav_data.recording.schema import IndexFile, index_table, parquet_bytes
 from objnav_data.recording.step_log import (BREAKDOWN_KEYS, K_BEGIN, K_PICKLED, K_STEP, LogReader, frame_shapes,
                                             read_begin, read_end)
-from objnav_data.recording.writer import EpisodeWriter, batch_row
+from objnav_data.recording.episode_writer import EpisodeWriter, batch_row
 
 IDLE_SLEEP = (0.0002, 0.002)  # seconds the child sleeps when the log is empty: first, and at most
 REPORT_EVERY = 32  # files written before the child reports their sizes unasked (also when idle for a while:
