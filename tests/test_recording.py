@@ -1,6 +1,7 @@
 """Recorder and reader: round trip, index, Rerun decoding, crash safety, bad input, re-simulation."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -397,6 +398,9 @@ def test_record_cli_workers_and_summary(tmp_path, capsys):
     assert code == 0
     text = capsys.readouterr().out
     assert "recorded 4 episodes" in text and "success" in text and "MB" in text
+    # the start (the workers' envs made) told apart from the recording's own rate
+    total, start, rate = re.search(r"in ([\d.]+) s \(([\d.]+) s to start, then ([\d,]+) steps/s\)", text).groups()
+    assert 0 < float(start) <= float(total) and int(rate.replace(",", "")) > 0
     rec = Recording(out)
     assert rec.index.num_rows == 4 and set(rec.index.column("policy").to_pylist()) == {"expert"}
     meta = rec.meta

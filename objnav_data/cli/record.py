@@ -86,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
                   "directory", file=sys.stderr)
         return 130
     print(f"recorded {s['episodes']} episodes, {s['steps']} steps in {s['seconds']:.1f} s "
-          f"({s['steps_per_second']:,.0f} steps/s): success {s['success']:.3f}, SPL {s['spl']:.3f}, "
+          f"({s['setup_seconds']:.1f} s to start, then {s['recording_steps_per_second']:,.0f} steps/s): "
+          f"success {s['success']:.3f}, SPL {s['spl']:.3f}, "
           f"{s['bytes'] / 1e6:.1f} MB ({s['bytes'] / max(s['steps'], 1) / 1e3:.1f} kB/step) -> {config.out}")
     for node, n in s.get("nodes", {}).items():
         print(f"  node {node[:12]}: {n['episodes']} episodes, {n['steps']} steps, "

@@ -230,6 +230,7 @@ def _record(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress, lock
 def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress, lock_fd: int | None) -> dict:
     t0 = time.perf_counter()
     nodes = None
+    progress = _TimedProgress(progress)
     if config.backend == "ray":
         from objnav_data.recording.ray_record import RayRecordingInterrupted, record_on_ray
 
@@ -264,9 +265,11 @@ def _record_with(config: RecordConfig, env_cfg: EnvConfig, plan: list, progress,
     rows.sort(key=lambda r: r["record_id"])  # in plan order, whichever worker recorded what
     seconds = time.perf_counter() - t0
     steps = sum(r["steps"] for r in rows)
+    setup = min(progress.ready - t0, seconds) if progress.ready is not None else 0.0
     summary = {"episodes": len(rows), "steps": steps, "success": float(np.mean([r["success"] for r in rows])),
                "spl": float(np.mean([r["spl"] for r in rows])), "bytes": sum(r["bytes"] for r in rows),
-               "seconds": seconds, "steps_per_second": steps / max(seconds, 1e-9)}
+               "seconds": seconds, "steps_per_second": steps / max(seconds, 1e-9), "setup_seconds": setup,
+               "recording_steps_per_second": steps / max(seconds - setup, 1e-9)}
     if nodes is not None:  # per node: steps per second of its workers' episode time
         summary["nodes"] = {node: {**n, "steps_per_second": n["steps"] / max(n["seconds"], 1e-9)}
                             for node, n in nodes.items()}
@@ -296,6 +299,20 @@ def _follow(result, queue, progress, n: int) -> None:
             continue
         done += 1
         progress(*item)
+
+
+class _TimedProgress:
+    """`progress` as `_record_with` calls it, noting when the first worker was ready (its envs made,
+    its writer started): the summary tells the start from the recording's own rate."""
+
+    def __init__(self, progress) -> None:
+        self._progress, self.ready = progress, None
+        self.end_line = getattr(progress, "end_line", lambda: None)
+
+    def __call__(self, steps: int | None, *rest) -> None:
+        if steps is None and self.ready is None:
+            self.ready = time.perf_counter()
+        self._progress(steps, *rest)
 
 
 class _Callback:
