@@ -89,6 +89,15 @@ def test_missing_split_lists_present_splits(tmp_path, capsys):
     assert "splits present: val" in err
 
 
+def test_the_folder_above_the_dataset_names_the_dataset(tmp_path, capsys):
+    """The challenge's download keeps its splits under dataset/: pointed one folder too high, the
+    error names the folder to pass."""
+    write_split(tmp_path / "dataset", "val", "FloorPlan_Val1_1", [make_episode()])
+    err = _one_line_error(capsys, ["splits", str(tmp_path), "--split", "val"])
+    hint = f"splits present: none ({tmp_path / 'dataset'} holds split 'val': pass that directory)"
+    assert err.rstrip().endswith(hint)
+
+
 @pytest.mark.parametrize(
     "field,value,problem",
     [

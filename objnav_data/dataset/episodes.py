@@ -67,9 +67,12 @@ def split_files(dataset_dir: str | Path, split: str) -> list[Path]:
     files = sorted(folder.glob("*.json.gz"))
     if not files:
         present = sorted(p.name for p in root.iterdir() if (p / "episodes").is_dir())
+        # the folder above the dataset (the challenge's download, whose splits are under dataset/)
+        below = [p for p in sorted(root.iterdir()) if (p / split / "episodes").is_dir()] if not present else []
+        hint = f" ({below[0]} holds split '{split}': pass that directory)" if below else ""
         raise DatasetError(
             f"{folder}: no *.json.gz episode files for split '{split}'; "
-            f"splits present: {', '.join(present) or 'none'}"
+            f"splits present: {', '.join(present) or 'none'}{hint}"
         )
     return files
 
