@@ -194,7 +194,8 @@ def _meta(config: RecordConfig, env_cfg: EnvConfig) -> dict:
 
 
 def record(config: RecordConfig, progress=None) -> dict:
-    """Record and return the summary (episodes, steps, success, SPL, bytes, seconds)."""
+    """Record and return the summary (episodes, steps, success, SPL, bytes, seconds; the start's
+    seconds, to the first worker ready, and the steps per second after it)."""
     env_cfg = config.env_config()
     n_available = len(episode_set_for(env_cfg))
     plan = list(enumerate(_plan(n_available, config.episodes, config.seed)))
