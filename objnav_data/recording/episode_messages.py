@@ -20,7 +20,7 @@ from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from objnav_data.env.config import config_dict
+from objnav_data.env.config import EnvConfig, config_dict
 from objnav_data.env.records import EpisodeStart
 from objnav_data.recording import schema as rs
 from objnav_data.recording.mcap_write import McapWriter
@@ -42,7 +42,8 @@ def stamp(t_ns: int) -> bytes:
     return RawImage(timestamp=Timestamp(seconds=seconds, nanos=nanos)).SerializeToString()
 
 
-def pose_bytes(x: float, y: float, z: float, q, stamp_bytes: bytes) -> bytes:
+def pose_bytes(x: float, y: float, z: float, q: tuple[float, float, float, float], stamp_bytes: bytes) -> bytes:
+    """A serialized foxglove.PoseInFrame in the world frame: position, quaternion (x, y, z, w), stamp."""
     msg = PoseInFrame(frame_id="world")
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
     msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = q
@@ -118,7 +119,7 @@ def grid_messages(start: EpisodeStart, values: np.ndarray, kind: str) -> tuple[G
     return grid, image
 
 
-def stamped_tail(message_class, stamp_bytes: bytes, data: bytes) -> bytes:
+def stamped_tail(message_class: type, stamp_bytes: bytes, data: bytes) -> bytes:
     """A message's timestamp and data serialized alone, to append to the shared rest of it."""
     return stamp_bytes + message_class(data=data).SerializeToString()
 
@@ -144,7 +145,7 @@ def _cached_config_json(cfg) -> str:
     return json.dumps(config_dict(cfg))
 
 
-def config_json(cfg) -> str:
+def config_json(cfg: EnvConfig) -> str:
     """The env config as every episode header carries it: made once per config (70 us a header)."""
     try:
         return _cached_config_json(cfg)
