@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # System packages the viewer screenshot tests use: a Vulkan software driver for Rerun's native
-# viewer, Debian's chromium and playwright-core for its web viewer. Installed when running as
-# root with apt-get (CI, fresh machines); elsewhere it says what is missing and the tests that
-# need it are skipped (they fail in CI).
+# viewer, Debian's chromium and playwright-core for its web viewer; and the mcap library's
+# TypeScript readers with Foxglove's protobuf decoding (tests/test_integrity.py). Installed when
+# running as root with apt-get (CI, fresh machines); elsewhere it says what is missing and the
+# tests that need it are skipped (they fail in CI).
 set -u
 here="$(cd "$(dirname "$0")" && pwd)"
 missing=()
@@ -18,12 +19,13 @@ if [ ${#missing[@]} -gt 0 ]; then
     echo "note: ${missing[*]} not installed (needs root); viewer screenshot tests will be skipped"
   fi
 fi
-if [ ! -d "$here/web/node_modules/playwright-core" ]; then
+# the Node clients of tests/web/package.json: playwright-core, the mcap library's TypeScript readers
+if [ ! -d "$here/web/node_modules/playwright-core" ] || [ ! -d "$here/web/node_modules/@mcap/support" ]; then
   if command -v npm >/dev/null 2>&1; then
     (cd "$here/web" && npm install --no-audit --no-fund --silent >/dev/null 2>&1) \
-      || echo "warning: npm install of playwright-core failed; the web viewer test will not run"
+      || echo "warning: npm install in tests/web failed; the web viewer and TypeScript reader tests will not run"
   else
-    echo "note: npm not found; the web viewer screenshot test will be skipped"
+    echo "note: npm not found; the web viewer and TypeScript reader tests will be skipped"
   fi
 fi
 exit 0

@@ -2,9 +2,11 @@
 byte in each record kind found on every read path with its offset, a damaged middle told apart
 from a cut end, repair salvaging both sides, one bad file never sinking the rest."""
 
+import json
 import os
 import shutil
 import struct
+import subprocess
 import zlib
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from objnav_data.recording.mcap_scan import RECORD_NAMES
 from objnav_data.recording.reader import Recording, RecordingError, build_index, read_episode
 from objnav_data.recording.repair import file_state, verify
 from objnav_train.replay import ReplayStream, load_sequence
+from system_tools import WEB, needs, node_package
 from viewers.cli import main as view_main
 
 
@@ -121,6 +124,48 @@ def test_crcs_written_and_valid_for_the_mcap_library(recordings, compression):
         assert n == sum(1 for r in records if type(r).__name__ == "Message") > 0
         ep = read_episode(path)
         assert ep.integrity == "complete" and not ep.problems and ep.summary is not None
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+def test_typescript_readers_and_foxglove_decoding_read_what_the_reader_reads(recordings, compression):
+    """The mcap library's TypeScript readers (stream and indexed, CRCs validated) and Foxglove's way
+    of decoding protobuf channels (protobufjs types built from each file's own schemas,
+    @mcap/support; tests/web/mcap_decode.mjs) read every episode file as the project's reader does:
+    every record, the frames' size and encoding, the poses, the steps, the floor grid, the header
+    and the summary."""
+    needs(node_package("@mcap/support"), "the mcap library's TypeScript readers (npm install in tests/web)")
+    files = sorted((recordings[compression] / "episodes").glob("*.mcap"))
+    run = subprocess.run(["node", str(WEB / "mcap_decode.mjs"), *map(str, files)], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    decoded = json.loads(run.stdout)
+    assert [d["path"] for d in decoded] == [str(f) for f in files] and len(files) == 3
+    for d, path in zip(decoded, files):
+        ep, topics = read_episode(path), d["topics"]
+        n, (h, w) = len(ep.steps["step"]), ep.frames.shape[1:3]
+        assert d["records"]["Footer"] == d["records"]["DataEnd"] == 1
+        assert d["records"]["Message"] == sum(len(t["messages"]) for t in topics.values())
+        rgb = topics["/camera/rgb"]
+        assert rgb["schema"] == "foxglove.RawImage" and len(rgb["messages"]) == n
+        assert {(m["width"], m["height"], m["encoding"], m["step"], m["data"]) for m in rgb["messages"]} == \
+            {(w, h, "rgb8", 3 * w, 3 * w * h)}
+        poses = topics["/agent/pose"]
+        assert poses["schema"] == "foxglove.PoseInFrame" and {m["frame_id"] for m in poses["messages"]} == {"world"}
+        xyz = np.array([[m["pose"]["position"][k] for k in "xyz"] for m in poses["messages"]])
+        assert np.allclose(xyz, np.c_[ep.steps["x"], ep.steps["y"], ep.steps["z"]])
+        steps = topics["/objnav/step"]["messages"]
+        assert [m["step"] for m in steps] == list(range(n))
+        assert [m["action"] for m in steps] == ep.steps["action"].tolist()
+        floor = topics["/map/floor"]
+        meta = ep.metadata
+        assert floor["schema"] == "foxglove.Grid" and floor["messages"][0]["column_count"] == meta["grid_cols"]
+        assert floor["messages"][0]["data"] == meta["grid_rows"] * meta["grid_cols"]
+        head = topics["/objnav/episode"]["messages"][0]
+        assert (head["record_id"], head["scene"], head["target"]) == (ep.record_id, meta["scene"], meta["target"])
+        summary = topics["/objnav/summary"]["messages"][0]
+        assert (summary["success"], summary["steps"], summary["ended_by"]) == \
+            (ep.summary["success"], ep.summary["steps"], ep.summary["ended_by"])
+        assert summary["spl"] == pytest.approx(ep.summary["spl"])
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd"])

@@ -15,23 +15,15 @@ from objnav_data.cli.record import main as record_main
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter
 from objnav_data.env import make_env
 from objnav_data.env.policies import ExpertPolicy
+from system_tools import WEB, needs, node_package
 from viewers.cli import main as view_main, rerun_cli
 
-WEB = Path(__file__).parent / "web"
 
 
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _needs(condition: bool, what: str) -> None:
-    """Skip where a system tool is missing, but fail in CI, where `make test` installs it."""
-    if not condition:
-        if os.environ.get("CI"):
-            pytest.fail(f"{what} is missing in CI; `make test` should have installed it")
-        pytest.skip(f"{what} is not installed (make test installs it when run as root)")
 
 
 @pytest.fixture(scope="module")
@@ -253,7 +245,7 @@ def _loaded_screenshot(rrd: Path, out: Path, timeline: str, ready=lambda img: Tr
     """Open `rrd` in the native viewer with nothing set, wait until it has loaded (no source loading,
     the cursor at the end of `timeline`, and `ready(pixels)` of a screenshot), save that screenshot;
     the viewer's state then."""
-    _needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
+    needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
            "a Vulkan driver (Debian mesa-vulkan-drivers)")
     viewer = _spawn_viewer(out.parent)
     try:
@@ -275,7 +267,7 @@ def _loaded_screenshot(rrd: Path, out: Path, timeline: str, ready=lambda img: Tr
 
 
 def test_native_viewer_screenshot_at_a_step(recordings, tmp_path):
-    _needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
+    needs(Path("/usr/share/vulkan/icd.d").is_dir() and any(Path("/usr/share/vulkan/icd.d").iterdir()),
            "a Vulkan driver (Debian mesa-vulkan-drivers)")
     rrd = tmp_path / "one.rrd"
     assert view_main([str(recordings / "expert"), "--limit", "1", "--save", str(rrd)]) == 0
@@ -346,9 +338,8 @@ def test_compare_and_overview_in_the_native_viewer(recordings, forty, tmp_path):
 
 
 def test_web_viewer_screenshot_in_chromium(recordings, tmp_path):
-    _needs(shutil.which("chromium") is not None, "Debian chromium")
-    _needs((WEB / "node_modules" / "playwright-core").is_dir() and shutil.which("node") is not None,
-           "playwright-core (npm install in tests/web)")
+    needs(shutil.which("chromium") is not None, "Debian chromium")
+    needs(node_package("playwright-core"), "playwright-core (npm install in tests/web)")
     web, grpc = _free_port(), _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "viewers.cli", str(recordings / "expert"), "--limit", "1",
                              "--serve-web", "--web-port", str(web), "--grpc-port", str(grpc)],
