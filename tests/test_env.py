@@ -21,6 +21,43 @@ def test_check_env_passes():
     assert env.observation_space["depth"].shape == (48, 48, 1)
 
 
+def test_stable_baselines3_checks_and_trains_on_the_env(recwarn):
+    """Stable-Baselines3, a client the project did not write: its env checker passes without a
+    warning (with depth, two, on one thing: its frames are metres as float32, as AI2-THOR's, where
+    SB3's CNN wants uint8 images in [0, 255]), and its PPO (MultiInputPolicy: a CNN on the frames, the goal one-hot)
+    collects and updates on the env; its Monitor's returns and lengths are the env's EpisodeEnds'."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    def sb3_warnings(depth: bool) -> list[str]:
+        recwarn.clear()
+        sb3_check_env(make_env(**{**SMALL, "width": 64, "height": 64}, depth=depth), warn=True)
+        return [str(w.message) for w in recwarn if "stable_baselines3" in w.filename]
+
+    assert sb3_warnings(False) == []
+    with_depth = sb3_warnings(True)
+    assert [m.split(" is an image but ")[1][:30] for m in with_depth] == ["its `dtype` is (float32) where",
+                                                                          "the upper and lower bounds are"]
+
+    class Ends(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.ends: list[tuple[dict, object]] = []
+
+        def _on_step(self) -> bool:
+            self.ends += [(i["episode"], i["episode_end"]) for i in self.locals["infos"] if "episode" in i]
+            return True
+
+    ends = Ends()
+    model = PPO("MultiInputPolicy", make_env(**{**SMALL, "width": 64, "height": 64}), n_steps=64, batch_size=32,
+                n_epochs=1, seed=0, device="cpu")
+    model.learn(128, callback=ends)
+    assert model.num_timesteps == 128 and ends.ends  # a fresh policy Stops within a few steps
+    for monitor, end in ends.ends:
+        assert monitor["l"] == end.episode_length and monitor["r"] == pytest.approx(end.return_total, abs=1e-5)
+
+
 def test_observations_at_a_pose_seen_before_are_the_callers_own():
     """The simulator hands a pose's frame out again (its renderer's cache, a failed action): the env's
     observations are copies, so one kept by the caller is never another call's."""
