@@ -14,21 +14,26 @@ for (const path of process.argv.slice(2)) {
   stream.append(await readFile(path));
   const kinds = {};
   for (let r; (r = stream.nextRecord()); ) kinds[r.type] = (kinds[r.type] ?? 0) + 1;
+  if (!stream.done()) throw new Error(`${path}: the stream reader stopped before the file's end`);
   // the indexed reader, through the summary, decoding each channel with its own schema
   const handle = await open(path, "r");
-  const reader = await McapIndexedReader.Initialize({ readable: new FileHandleReadable(handle), decompressHandlers });
+  const readable = new FileHandleReadable(handle);
+  const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers });
   const types = new Map();
   for (const [id, channel] of reader.channelsById) {
     const schema = reader.schemasById.get(channel.schemaId);
-    if (channel.messageEncoding !== "protobuf" || schema.encoding !== "protobuf") throw new Error(`${path}: ${channel.topic} is not protobuf`);
-    types.set(id, { topic: channel.topic, schema: schema.name, type: protobufFromBinaryDescriptor(schema.data).lookupType(schema.name) });
+    if (channel.messageEncoding !== "protobuf" || schema.encoding !== "protobuf") {
+      throw new Error(`${path}: ${channel.topic} is not protobuf`);
+    }
+    const type = protobufFromBinaryDescriptor(schema.data).lookupType(schema.name);
+    types.set(id, { topic: channel.topic, schema: schema.name, type });
   }
   const topics = {};
   for await (const m of reader.readMessages({ validateCrcs: true })) {
     const { topic, schema, type } = types.get(m.channelId);
     const msg = type.toObject(type.decode(m.data), { longs: Number, defaults: true });
     const t = (topics[topic] ??= { schema, messages: [] });
-    if (schema === "foxglove.RawImage" || schema === "foxglove.CompressedImage" || schema === "foxglove.Grid") {
+    if (["foxglove.RawImage", "foxglove.CompressedImage", "foxglove.Grid"].includes(schema)) {
       msg.data = msg.data.length; // the pixels' byte count, not the pixels
     }
     t.messages.push(msg);
