@@ -55,6 +55,7 @@ def plot_run(run: str | Path, out: str | Path | None = None, window: int = 64) -
     replay = "replay_pass" in rows
     panels = REPLAY_PANELS["bc" if "loss_bc" in rows else "ppo"] if replay else PANELS
     fig, axes = plt.subplots(2, 3, figsize=(15, 7.5), constrained_layout=True)
+    marker = "o" if len(x) < 20 else None  # a short run's updates as points too: a lone one draws no line
     for ax, (key, label) in zip(axes.flat, panels):
         has_val = val is not None and key in ("success", "spl")
         if key not in rows and not has_val:
@@ -63,14 +64,19 @@ def plot_run(run: str | Path, out: str | Path | None = None, window: int = 64) -
         if key in rows:
             v = np.array(rows[key], dtype=float)
             m, h = rolling(v, window)
-            ax.plot(x, m, color="tab:blue", label=f"train ({window}-update rolling mean)")
+            ax.plot(x, m, color="tab:blue", marker=marker, markersize=4, label=f"train ({window}-update rolling mean)")
             ax.fill_between(x, m - h, m + h, color="tab:blue", alpha=0.25, label="95% band")
         if has_val:
             ax.plot(val["env_steps"], val[key], "o-", color="tab:orange", label="val (checkpoints)")
         ax.set_title(label)
         ax.set_xlabel("recorded steps consumed" if replay else "environment steps")
         ax.grid(alpha=0.3)
-    axes.flat[0].legend(fontsize=8)
+    key: dict = {}  # every series once, below the panels (a replay run's first panel has the val points only)
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            key.setdefault(label, handle)
+    if key:
+        fig.legend(list(key.values()), list(key), loc="outside lower center", ncols=len(key), fontsize=9)
     fig.suptitle(f"training curves: {run.name}")
     out = Path(out) if out else run / "training_curves.png"
     fig.savefig(out, dpi=100)

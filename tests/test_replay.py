@@ -222,3 +222,22 @@ def test_replay_bad_inputs_exit_2(expert_rec, tmp_path, capsys):
     assert train_main(["--source", "replay", str(expert_rec), str(other), "--objective", "bc",
                        "--out", str(tmp_path / "r")]) == 2
     assert "recorded with width 16" in capsys.readouterr().err and not (tmp_path / "r").exists()
+
+
+def test_a_run_of_one_update_is_drawn(tmp_path):
+    """A run stopped after its first update (or a replay run of one pass) has one point a curve: it
+    shows as a point in each learner panel, not an empty axis."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from PIL import Image
+
+    from objnav_train.plots import plot_run
+
+    row = {"env_steps": [1036.0], "replay_pass": [14], "loss_bc": [1.79], "accuracy": [0.38], "entropy": [1.79],
+           "learner_samples_per_s": [3761.0]}
+    pq.write_table(pa.table(row), tmp_path / "metrics.parquet")
+    image = np.asarray(Image.open(plot_run(tmp_path)).convert("RGB")).astype(int)
+    h, w, _ = image.shape
+    blue = (np.abs(image - (31, 119, 180)).sum(axis=2) < 40)  # matplotlib's tab:blue
+    panels = [blue[r * h // 2:(r + 1) * h // 2, c * w // 3:(c + 1) * w // 3] for r in (0, 1) for c in (0, 1, 2)]
+    assert [int(p.sum()) > 20 for p in panels] == [False, False, True, True, True, True]  # val panels: no val rows
