@@ -16,6 +16,8 @@ import torch
 from objnav_data.env import EnvConfig, make_env
 from objnav_data.dataset.task import DIFFICULTIES, TARGET_TYPES
 
+from .intervals import mean_ci, wilson
+
 
 def spread_indices(total: int, n: int | None) -> list[int]:
     """`n` episode indices at even spacing over `total` (all of them when n is None or >= total)."""
@@ -114,6 +116,18 @@ def format_table(table: pa.Table) -> str:
     return "\n".join(lines)
 
 
+def binned_interval(values: np.ndarray, metric: str) -> tuple[float, float, float]:
+    """(mean, low, high) of one distance bin's episodes: success as a rate (Wilson's interval, wide
+    at 0 of 4 as it should be), SPL as a mean (t interval within [0, 1]; no interval for one episode)."""
+    if metric == "success":
+        low, high = wilson(int(values.sum()), len(values))
+        return float(values.mean()), low, high
+    m, low, high = mean_ci(values)
+    if math.isnan(low):  # one episode: its value, no interval
+        return m, m, m
+    return m, max(low, 0.0), min(high, 1.0)
+
+
 def distance_curve(rows_by_split: dict[str, list[dict]], out: str | Path, bins: int = 8) -> Path:
     """Success and SPL against the start's geodesic distance (binned), one line per split, PNG."""
     import matplotlib
@@ -130,14 +144,16 @@ def distance_curve(rows_by_split: dict[str, list[dict]], out: str | Path, bins: 
         d = np.array([r["start_geodesic"] for r in rows])
         for ax, metric in zip(axes, ("success", "spl")):
             v = np.array([r[metric] for r in rows], dtype=float)
-            centres, means, errs = [], [], []
+            centres, means, below, above = [], [], [], []
             for lo, hi in zip(edges[:-1], edges[1:]):
                 sel = (d >= lo) & (d <= hi)
                 if sel.sum():
+                    m, low, high = binned_interval(v[sel], metric)
                     centres.append((lo + hi) / 2)
-                    means.append(v[sel].mean())
-                    errs.append(1.96 * v[sel].std() / math.sqrt(sel.sum()))
-            ax.errorbar(centres, means, yerr=errs, marker="o", capsize=3, label=f"{split} (n={len(rows)})")
+                    means.append(m)
+                    below.append(m - low)
+                    above.append(high - m)
+            ax.errorbar(centres, means, yerr=[below, above], marker="o", capsize=3, label=f"{split} (n={len(rows)})")
     for ax, metric in zip(axes, ("success", "SPL")):
         ax.set_xlabel("geodesic distance from the start to the target (m)")
         ax.set_ylabel(metric)

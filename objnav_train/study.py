@@ -31,12 +31,11 @@ from objnav_data.env.rewards import SCHEMES, reward_config
 from objnav_data.errors import ObjnavError
 
 from .config import TrainConfig
+from .intervals import mean_ci
 
 STUDY_SCHEMES = ("sparse", "baseline", "explore-till-seen-delta", "explore-till-seen-count", "rnd", "rnd-till-seen",
                  "ngu-till-seen")  # the study's seven (spec section 7)
-# Student's t, 97.5% quantile, by degrees of freedom (two-sided 95% interval of a mean)
-_T975 = {1: 12.706205, 2: 4.302653, 3: 3.182446, 4: 2.776445, 5: 2.570582, 6: 2.446912, 7: 2.364624,
-         8: 2.306004, 9: 2.262157, 10: 2.228139, 12: 2.178813, 15: 2.131450, 20: 2.085963, 30: 2.042272}
+
 
 
 @dataclass(frozen=True)
@@ -61,26 +60,6 @@ class StudySettings:
             raise ObjnavError(f"--seeds must be from 1 to 100, got {self.seeds}")
         if not 1 <= self.parallel <= 64:
             raise ObjnavError(f"--parallel must be from 1 to 64, got {self.parallel}")
-
-
-def t_quantile(df: int) -> float:
-    """Student's t 97.5% quantile (df >= 1); between tabulated values the next smaller df's (wider)."""
-    if df < 1:
-        return math.nan
-    keys = [k for k in sorted(_T975) if k <= df]
-    return _T975[keys[-1]] if df <= 30 else 1.959964
-
-
-def mean_ci(values) -> tuple[float, float, float]:
-    """(mean, low, high): the mean over seeds with its two-sided 95% t interval (NaN bounds for one seed)."""
-    v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=np.float64)
-    if len(v) == 0:
-        return math.nan, math.nan, math.nan
-    m = float(v.mean())
-    if len(v) < 2:
-        return m, math.nan, math.nan
-    half = t_quantile(len(v) - 1) * float(v.std(ddof=1)) / math.sqrt(len(v))
-    return m, m - half, m + half
 
 
 def run_config(base: TrainConfig, settings: StudySettings, scheme: str, seed: int) -> TrainConfig:

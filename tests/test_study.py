@@ -10,7 +10,7 @@ import torch
 
 from objnav_train.config import load_config
 from objnav_train.run import train
-from objnav_train.study import StudySettings, mean_ci, run_config, run_study
+from objnav_train.study import StudySettings, run_config, run_study
 
 TINY = """steps: 32
 workers: 2
@@ -22,15 +22,6 @@ env: {width: 32, height: 32, procedural_scenes: 1, episodes_per_scene: 4, max_st
 model: {name: cnn, hidden: 16}
 ppo: {num_minibatches: 1, seq_len: 8, epochs: 1}
 """
-
-
-def test_confidence_interval_by_hand():
-    m, lo, hi = mean_ci([0.1, 0.2, 0.3])  # sd 0.1, t(0.975, df=2) = 4.302653
-    half = 4.302653 * 0.1 / math.sqrt(3)
-    assert m == pytest.approx(0.2) and lo == pytest.approx(0.2 - half) and hi == pytest.approx(0.2 + half)
-    m, lo, hi = mean_ci([0.5])
-    assert m == 0.5 and math.isnan(lo) and math.isnan(hi)  # one seed: no interval
-    assert mean_ci([0.3, 0.3, 0.3])[1:] == (pytest.approx(0.3), pytest.approx(0.3))
 
 
 def test_study_resumes_exactly_and_writes_complete_tables(tmp_path):
