@@ -17,11 +17,11 @@ FLAGS = [
     Flag("--sim", ("env.sim",), "embedded or thor"),
     Flag("--scenes", ("scenes",), "procedural or robothor-2021"),
     Flag("--dataset", ("env.dataset_dir",), "RoboTHOR-format episode directory (generated or the challenge's)"),
-    Flag("--split", ("env.split",)),
-    Flag("--episodes", ("episodes",)),
+    Flag("--split", ("env.split",), "train, val, test or debug: the dataset split the episodes come from"),
+    Flag("--episodes", ("episodes",), "episodes to record (a seeded sample of the split's; cycled past its size)"),
     Flag("--policy", ("policy",), "expert or random"),
     Flag("--reward", ("env.reward.scheme",), "reward scheme, with the study's coefficients"),
-    Flag("--workers", ("workers",)),
+    Flag("--workers", ("workers",), "env processes recording at once"),
     Flag("--backend", ("backend",), "local (processes here) or ray (actors across a Ray cluster)"),
     Flag("--ray-address", ("ray_address",), "the Ray cluster to join (default: start Ray on this machine)"),
     Flag("--size", ("env.width", "env.height"), "frame width and height"),
@@ -34,9 +34,10 @@ FLAGS = [
          "with one worker, else thread)"),
     Flag("--num-scenes", ("env.procedural_scenes",), "procedural scenes when no --dataset is given"),
     Flag("--depth", ("env.depth",), "record depth frames too"),
-    Flag("--max-steps", ("env.max_steps",)),
+    Flag("--max-steps", ("env.max_steps",), "actions before an episode is truncated (the task's: 500)"),
     Flag("--difficulty", ("env.difficulties",), "only episodes of these path-length difficulties"),
-    Flag("--seed", ("seed",)),
+    Flag("--seed", ("seed",), "which episodes, and each one's noise and policy (seeded by its number): "
+         "a seed records the same"),
 ]
 
 
