@@ -183,8 +183,8 @@ def run_plot(argv: list[str]) -> int:
     from .plots import plot_run
 
     p = OneLineParser(prog="objnav-train plot")
-    p.add_argument("run", type=Path)
-    p.add_argument("--out", type=Path)
+    p.add_argument("run", type=Path, help="a training run directory")
+    p.add_argument("--out", type=Path, help="the figure (.png, .svg or .pdf; default RUN/training_curves.png)")
     a = p.parse_args(argv)
     if a.out is not None:
         output_file(a.out, (".png", ".svg", ".pdf"), "--out")
@@ -198,7 +198,8 @@ def run_features(argv: list[str]) -> int:
     p = OneLineParser(prog="objnav-train features", description="compute frozen-encoder features once and store "
                       "them with a recording, so replay training skips the encoder")
     p.add_argument("directory", type=Path, help="a recording directory")
-    p.add_argument("--model", default="rgb-resnet18", choices=["rgb-resnet18", "rgbd-resnet18"])
+    p.add_argument("--model", default="rgb-resnet18", choices=["rgb-resnet18", "rgbd-resnet18"],
+                   help="the frozen encoder's agent (default rgb-resnet18)")
     p.add_argument("--encoder-weights", default="imagenet",
                    help="imagenet (local torch cache), PATH to a ResNet18 state dict, or random")
     p.add_argument("--batch", type=int, default=32, help="frames per encoder call")
@@ -220,7 +221,7 @@ def run_study_cli(argv: list[str]) -> int:
                       "budget, resumable run by run; tables with 95%% confidence intervals, curves, trajectories")
     p.add_argument("config", type=Path, help="the task's TrainConfig YAML (its reward scheme is replaced per run)")
     p.add_argument("--out", type=Path, required=True, help="the study directory (re-run the command to continue)")
-    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seeds", type=int, default=3, help="runs per scheme, each its own seed (default 3)")
     p.add_argument("--schemes", default=",".join(STUDY_SCHEMES), help="comma-separated reward schemes")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
     p.add_argument("--until-update", type=int, help="stop the first unfinished run at this update (continue "

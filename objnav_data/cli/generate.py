@@ -14,9 +14,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("generate", help="write a RoboTHOR-format episode dataset of procedural scenes")
     p.add_argument("--scenes", type=int, default=20, help="scenes per split (default 20)")
     p.add_argument("--episodes-per-scene", type=int, default=50, help="default 50; targets cycle over the 12 types")
-    p.add_argument("--splits", nargs="+", default=["train", "val"], choices=["train", "val"])
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--splits", nargs="+", default=["train", "val"], choices=["train", "val"],
+                   help="the splits to write (default: train val)")
+    p.add_argument("--seed", type=int, default=0, help="the episodes' seed: their starts and targets (default 0)")
+    p.add_argument("--out", type=Path, required=True, help="the dataset directory to write (SPLIT/episodes/)")
     p.set_defaults(run=run)
 
 

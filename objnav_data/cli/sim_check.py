@@ -23,10 +23,12 @@ from objnav_data.sim.robothor_check import check_scene
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim-check", help="check the embedded RoboTHOR scenes against the dataset's paths, "
                                          "and that every target can be seen")
-    p.add_argument("dataset_dir", type=Path)
-    p.add_argument("--splits", nargs="+", default=["train", "val"])
+    p.add_argument("dataset_dir", type=Path, help="the RoboTHOR 2021 episodes (SPLIT/episodes/*.json.gz)")
+    p.add_argument("--splits", nargs="+", default=["train", "val"], help="the splits whose episodes are checked "
+                   "(default: train val; test has no paths)")
     p.add_argument("--scenes", nargs="+", help="only these scenes")
-    p.add_argument("--tolerance", type=float, default=0.15)
+    p.add_argument("--tolerance", type=float, default=0.15, help="a geodesic within this fraction of the "
+                   "dataset's path length counts as agreeing (default 0.15)")
     p.add_argument("--json", action="store_true", help="one JSON object at the end instead of the table")
     p.set_defaults(run=run)
 

@@ -14,8 +14,8 @@ from objnav_data.recording.steps_table import steps_table
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("steps", help="all step scalars of a recording as one Parquet table")
-    p.add_argument("directory", type=Path)
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("directory", type=Path, help="a recording directory")
+    p.add_argument("--out", type=Path, required=True, help="the Parquet file to write (.parquet)")
     p.set_defaults(run=run)
 
 
