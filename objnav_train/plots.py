@@ -71,12 +71,12 @@ def plot_run(run: str | Path, out: str | Path | None = None, window: int = 64) -
         ax.set_title(label)
         ax.set_xlabel("recorded steps consumed" if replay else "environment steps")
         ax.grid(alpha=0.3)
-    key: dict = {}  # every series once, below the panels (a replay run's first panel has the val points only)
+    series: dict = {}  # every series once, below the panels (a replay run's first panel has the val points only)
     for ax in axes.flat:
         for handle, label in zip(*ax.get_legend_handles_labels()):
-            key.setdefault(label, handle)
-    if key:
-        fig.legend(list(key.values()), list(key), loc="outside lower center", ncols=len(key), fontsize=9)
+            series.setdefault(label, handle)
+    if series:
+        fig.legend(list(series.values()), list(series), loc="outside lower center", ncols=len(series), fontsize=9)
     fig.suptitle(f"training curves: {run.name}")
     out = Path(out) if out else run / "training_curves.png"
     fig.savefig(out, dpi=100)

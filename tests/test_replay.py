@@ -228,7 +228,6 @@ def test_a_run_of_one_update_is_drawn(tmp_path):
     """A run stopped after its first update (or a replay run of one pass) has one point a curve: it
     shows as a point in each learner panel, not an empty axis."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
     from PIL import Image
 
     from objnav_train.plots import plot_run
