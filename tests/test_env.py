@@ -21,7 +21,7 @@ def test_check_env_passes():
     assert env.observation_space["depth"].shape == (48, 48, 1)
 
 
-def test_stable_baselines3_checks_and_trains_on_the_env(recwarn):
+def test_stable_baselines3_checks_and_trains_on_the_env(recwarn, monkeypatch, tmp_path):
     """Stable-Baselines3, a client the project did not write: its env checker passes without a
     warning (with depth, two, on one thing: its frames are metres as float32, as AI2-THOR's, where
     SB3's CNN wants uint8 images in [0, 255]), and its PPO (MultiInputPolicy: a CNN on the frames, the goal one-hot)
@@ -29,6 +29,8 @@ def test_stable_baselines3_checks_and_trains_on_the_env(recwarn):
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))  # its logger's folder, else a new /tmp/SB3-* a run
 
     def sb3_warnings(depth: bool) -> list[str]:
         recwarn.clear()
