@@ -275,16 +275,16 @@ def lockstep(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
         env.close()
 
 
-def alone(env, policy: str, n: int, writer: RecordingWriter | None) -> Side:
+def alone(env, policy: str, n: int, writer: RecordingWriter | None, seq0: int = 0, close: bool = True) -> Side:
     """`n` episodes in one env loop from cold frame caches, as a `Side` (the writer's close among the
-    recorder's calls)."""
-    side = Side(env, writer)
+    recorder's calls, unless `close` is False: the recording goes on)."""
+    side = Side(env, writer, seq0)
     env.controller.clear_frame_cache()
     for k in range(n):
         side.reset(k, policy)
         while not side.done:
             side.step()
-    if writer is not None:
+    if writer is not None and close:
         t0 = time.perf_counter()
         writer.close()
         side.calls["close"] += time.perf_counter() - t0
@@ -343,21 +343,12 @@ def chunks(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     loop(env, 3, policy, w, seq0=rounds * n)  # its child started first, as in `regime`
     w.drain()
 
-    def run(writer: RecordingWriter | None, seq0: int = 0) -> Side:
-        side = Side(env, writer, seq0)
-        env.controller.clear_frame_cache()
-        for k in range(n):
-            side.reset(k, policy)
-            while not side.done:
-                side.step()
-        return side
-
     total, calls, slower = [], [], []
     for r in range(rounds):
-        before = run(None)
-        recorded = run(w, r * n)
+        before = alone(env, policy, n, None)
+        recorded = alone(env, policy, n, w, seq0=r * n, close=False)
         w.drain()
-        after = run(None)
+        after = alone(env, policy, n, None)
         bare = (before.env_s + after.env_s) / 2
         total.append(recorded.seconds / bare - 1)
         calls.append(recorded.recorder_s / bare)

@@ -16,7 +16,7 @@ import torch
 from objnav_data.env import EnvConfig, make_env
 from objnav_data.dataset.task import DIFFICULTIES, TARGET_TYPES
 
-from .intervals import mean_ci, wilson
+from .intervals import mean_ci, wilson, within_unit
 
 
 def spread_indices(total: int, n: int | None) -> list[int]:
@@ -125,7 +125,7 @@ def binned_interval(values: np.ndarray, metric: str) -> tuple[float, float, floa
     m, low, high = mean_ci(values)
     if math.isnan(low):  # one episode: its value, no interval
         return m, m, m
-    return m, max(low, 0.0), min(high, 1.0)
+    return m, within_unit(low), within_unit(high)
 
 
 def distance_curve(rows_by_split: dict[str, list[dict]], out: str | Path, bins: int = 8) -> Path:

@@ -42,3 +42,8 @@ def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def within_unit(bound: float) -> float:
+    """An interval bound of a rate or SPL kept within [0, 1] (NaN stays NaN: no interval)."""
+    return float(np.clip(bound, 0.0, 1.0))

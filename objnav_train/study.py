@@ -31,11 +31,10 @@ from objnav_data.env.rewards import SCHEMES, reward_config
 from objnav_data.errors import ObjnavError
 
 from .config import TrainConfig
-from .intervals import mean_ci
+from .intervals import mean_ci, within_unit
 
 STUDY_SCHEMES = ("sparse", "baseline", "explore-till-seen-delta", "explore-till-seen-count", "rnd", "rnd-till-seen",
                  "ngu-till-seen")  # the study's seven (spec section 7)
-
 
 
 @dataclass(frozen=True)
@@ -210,11 +209,6 @@ def _mean(rows: list[dict], key: str, where=None) -> float:
     return float(np.mean(sel)) if sel else math.nan
 
 
-def _rate_range(bound: float) -> float:
-    """An interval bound of a rate kept within [0, 1] (NaN stays NaN: no interval)."""
-    return float(np.clip(bound, 0.0, 1.0))
-
-
 def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa.Table]:
     """`per_run[(scheme, seed)] = {"val": rows, "train": rows}` and the random policy's rows on each
     seed's val set -> the study's tables. Each run is compared with the random policy on its own
@@ -232,7 +226,7 @@ def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa
                                  (f"gap_{metric}", [a - b for a, b in zip(train, val)])):
                 m, lo, hi = mean_ci(values)
                 if not name.startswith("gap"):
-                    lo, hi = _rate_range(lo), _rate_range(hi)
+                    lo, hi = within_unit(lo), within_unit(hi)
                 row.update({name: m, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
             row[f"val_{metric}_per_seed"] = json.dumps([round(v, 4) for v in val])
         ratios = [_mean(v["val"], "success") / random_success[k] if random_success.get(k) else math.nan
@@ -245,7 +239,7 @@ def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa
             r = {"scheme": s, "difficulty": d}
             for metric in ("success", "spl"):
                 m, lo, hi = mean_ci([_mean(x["val"], metric, lambda e: e["difficulty"] == d) for x in runs])
-                lo, hi = _rate_range(lo), _rate_range(hi)
+                lo, hi = within_unit(lo), within_unit(hi)
                 r.update({f"val_{metric}": m, f"val_{metric}_ci_low": lo, f"val_{metric}_ci_high": hi})
             r["episodes"] = sum(1 for e in runs[0]["val"] if e["difficulty"] == d)
             diff.append(r)
@@ -254,7 +248,8 @@ def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa
     for metric in ("success", "spl"):
         values = [_mean(rows, metric) for rows in random_by_seed.values()]
         m, lo, hi = mean_ci(values)
-        rnd.update({f"val_{metric}": m, f"val_{metric}_ci_low": _rate_range(lo), f"val_{metric}_ci_high": _rate_range(hi),
+        rnd.update({f"val_{metric}": m, f"val_{metric}_ci_low": within_unit(lo),
+                    f"val_{metric}_ci_high": within_unit(hi),
                     f"val_{metric}_per_seed": json.dumps([round(v, 4) for v in values])})
     main.append({k: rnd.get(k) for k in main[0]} if main else rnd)
     # success against start distance: bins over the val starts, pooled over seeds
