@@ -21,8 +21,9 @@ class RecorderOptions:
     flush_every: int = 4  # steps per chunk: the most a kill can lose of the episode in flight
     visits_every: int = 10  # visit-count grid every this many steps (and at the end)
     # where files are made: thread (an episode's whole file work on the recording's writer thread:
-    # writer_thread.py; the default, by measurement: data/README.md), process (in a child process:
-    # writer_process.py; cheaper for small frames) or inline (in the stepping thread)
+    # writer_thread.py; the default: it starts at once and runs everywhere), process (in a child
+    # process: writer_process.py; the cheapest for the stepping side once its child has started,
+    # ~0.4 s: data/README.md) or inline (in the stepping thread)
     writer: str = "thread"
 
     def __post_init__(self) -> None:
