@@ -5,7 +5,7 @@ Target: under 3 s on one core. Run: .venv/bin/python bench/dataset_speed.py [DAT
 
 from __future__ import annotations
 
-import sys
+import argparse
 import time
 from pathlib import Path
 
@@ -13,16 +13,23 @@ import numpy as np
 
 from objnav_data.dataset.difficulty import assign, count_table, thresholds
 from objnav_data.dataset.episodes import default_dataset_dir, episodes_table, load_split
+from objnav_data.errors import ObjnavError
 
 
 def main() -> None:
-    root = Path(sys.argv[1]) if len(sys.argv) > 1 else default_dataset_dir()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset_dir", nargs="?", type=Path, help="the RoboTHOR 2021 dataset (default: where "
+                    "objnav-data finds it: $OBJNAV_ROBOTHOR_DIR, data/, ../shared)")
+    root = ap.parse_args().dataset_dir or default_dataset_dir()
     if root is None:
-        sys.exit("no dataset: pass DATASET_DIR or fetch with `objnav-data fetch robothor-2021`")
+        ap.error("no dataset: pass DATASET_DIR or fetch it with `objnav-data fetch robothor-2021`")
     runs = []
     for _ in range(3):
         t0 = time.perf_counter()
-        episodes = load_split(root, "train")
+        try:
+            episodes = load_split(root, "train")
+        except ObjnavError as exc:
+            ap.error(str(exc))
         t1 = time.perf_counter()
         lengths = np.array([e.shortest_path_length for e in episodes])
         counts = count_table([e.object_type for e in episodes], assign(lengths, thresholds(lengths)))
