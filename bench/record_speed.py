@@ -76,6 +76,11 @@ from on_demand import have  # bench/, the script's directory
 from machine import describe  # bench/, as on_demand
 
 
+def _pct_median(values) -> float:
+    """The median of ratios, in percent."""
+    return 100 * statistics.median(values)
+
+
 def loop(env, n: int, policy: str, writer: RecordingWriter | None = None, seq0: int = 0) -> int:
     """`n` episodes, each side alike: from cold frame caches, as every side replays the same poses."""
     env.controller.clear_frame_cache()
@@ -318,10 +323,9 @@ def pairs_split(size: int, policy: str, n: int, pairs: int, tmp: Path) -> None:
         e = recorded.episodes
         parts.append((c["begin"] / e, c["step"] / recorded.steps, c["finished"] / e, c["close"], bare.env_s / e,
                       c["close"] / bare.env_s))
-    med = lambda v: 100 * statistics.median(v)  # noqa: E731
-    print(f"  {size}x{size} {policy:<6} ({n} episodes): writer process, zstd {med(total):+.1f}%: the recorder's calls "
-          f"{med(calls):+.1f}%, the env's own steps and resets {med(slower):+.1f}%  (median of {pairs} pairs; "
-          f"pairs {' '.join(f'{100 * x:+.0f}' for x in total)})")
+    print(f"  {size}x{size} {policy:<6} ({n} episodes): writer process, zstd {_pct_median(total):+.1f}%: the "
+          f"recorder's calls {_pct_median(calls):+.1f}%, the env's own steps and resets {_pct_median(slower):+.1f}%  "
+          f"(median of {pairs} pairs; pairs {' '.join(f'{100 * x:+.0f}' for x in total)})")
     begin, step, finished, close, bare_episode, closing = (statistics.median(v) for v in zip(*parts))
     print(f"    the calls: a begin {begin * 1e6:.0f} us, a step {step * 1e6:.1f} us, a finish {finished * 1e6:.0f} us, "
           f"the close {close * 1e3:.1f} ms a recording ({100 * closing:.1f}% of this one of {n} episodes); the bare "
@@ -355,10 +359,10 @@ def chunks(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
         slower.append(recorded.env_s / bare - 1)
     w.close()
     q = statistics.quantiles(total, n=4)
-    med = lambda v: 100 * statistics.median(v)  # noqa: E731
-    print(f"  {size}x{size} {policy:<6} ({rounds} rounds of {n} episodes): writer process, zstd {med(total):+.1f}% "
-          f"(quartiles {100 * q[0]:+.1f} {100 * q[2]:+.1f}): the recorder's calls {med(calls):+.1f}%, the env's own "
-          f"steps and resets {med(slower):+.1f}%; the close not included")
+    print(f"  {size}x{size} {policy:<6} ({rounds} rounds of {n} episodes): writer process, zstd "
+          f"{_pct_median(total):+.1f}% (quartiles {100 * q[0]:+.1f} {100 * q[2]:+.1f}): the recorder's calls "
+          f"{_pct_median(calls):+.1f}%, the env's own steps and resets {_pct_median(slower):+.1f}%; the close not "
+          f"included")
     env.close()
 
 

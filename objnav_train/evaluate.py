@@ -16,7 +16,7 @@ import torch
 from objnav_data.env import EnvConfig, make_env
 from objnav_data.dataset.task import DIFFICULTIES, TARGET_TYPES
 
-from .intervals import mean_ci, wilson, within_unit
+from .intervals import unit_mean_ci, wilson
 
 
 def spread_indices(total: int, n: int | None) -> list[int]:
@@ -122,10 +122,8 @@ def binned_interval(values: np.ndarray, metric: str) -> tuple[float, float, floa
     if metric == "success":
         low, high = wilson(int(values.sum()), len(values))
         return float(values.mean()), low, high
-    m, low, high = mean_ci(values)
-    if math.isnan(low):  # one episode: its value, no interval
-        return m, m, m
-    return m, within_unit(low), within_unit(high)
+    m, low, high = unit_mean_ci(values)
+    return (m, m, m) if math.isnan(low) else (m, low, high)  # one episode: its value, no interval
 
 
 def distance_curve(rows_by_split: dict[str, list[dict]], out: str | Path, bins: int = 8) -> Path:

@@ -44,6 +44,8 @@ def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def within_unit(bound: float) -> float:
-    """An interval bound of a rate or SPL kept within [0, 1] (NaN stays NaN: no interval)."""
-    return float(np.clip(bound, 0.0, 1.0))
+def unit_mean_ci(values) -> tuple[float, float, float]:
+    """`mean_ci` of values in [0, 1] (success rates, SPLs), its bounds kept within [0, 1] (NaN stays
+    NaN: no interval)."""
+    m, low, high = mean_ci(values)
+    return m, float(np.clip(low, 0.0, 1.0)), float(np.clip(high, 0.0, 1.0))

@@ -31,7 +31,7 @@ from objnav_data.env.rewards import SCHEMES, reward_config
 from objnav_data.errors import ObjnavError
 
 from .config import TrainConfig
-from .intervals import mean_ci, within_unit
+from .intervals import mean_ci, unit_mean_ci
 
 STUDY_SCHEMES = ("sparse", "baseline", "explore-till-seen-delta", "explore-till-seen-count", "rnd", "rnd-till-seen",
                  "ngu-till-seen")  # the study's seven (spec section 7)
@@ -224,9 +224,7 @@ def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa
             train = [_mean(r["train"], metric) for r in runs]
             for name, values in ((f"val_{metric}", val), (f"train_{metric}", train),
                                  (f"gap_{metric}", [a - b for a, b in zip(train, val)])):
-                m, lo, hi = mean_ci(values)
-                if not name.startswith("gap"):
-                    lo, hi = within_unit(lo), within_unit(hi)
+                m, lo, hi = (mean_ci if name.startswith("gap") else unit_mean_ci)(values)
                 row.update({name: m, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
             row[f"val_{metric}_per_seed"] = json.dumps([round(v, 4) for v in val])
         ratios = [_mean(v["val"], "success") / random_success[k] if random_success.get(k) else math.nan
@@ -238,8 +236,7 @@ def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa
         for d in DIFFICULTIES:
             r = {"scheme": s, "difficulty": d}
             for metric in ("success", "spl"):
-                m, lo, hi = mean_ci([_mean(x["val"], metric, lambda e: e["difficulty"] == d) for x in runs])
-                lo, hi = within_unit(lo), within_unit(hi)
+                m, lo, hi = unit_mean_ci([_mean(x["val"], metric, lambda e: e["difficulty"] == d) for x in runs])
                 r.update({f"val_{metric}": m, f"val_{metric}_ci_low": lo, f"val_{metric}_ci_high": hi})
             r["episodes"] = sum(1 for e in runs[0]["val"] if e["difficulty"] == d)
             diff.append(r)
@@ -247,9 +244,8 @@ def tables(per_run: dict, random_by_seed: dict[int, list[dict]]) -> dict[str, pa
            "val_episodes": len(next(iter(random_by_seed.values()), []))}
     for metric in ("success", "spl"):
         values = [_mean(rows, metric) for rows in random_by_seed.values()]
-        m, lo, hi = mean_ci(values)
-        rnd.update({f"val_{metric}": m, f"val_{metric}_ci_low": within_unit(lo),
-                    f"val_{metric}_ci_high": within_unit(hi),
+        m, lo, hi = unit_mean_ci(values)
+        rnd.update({f"val_{metric}": m, f"val_{metric}_ci_low": lo, f"val_{metric}_ci_high": hi,
                     f"val_{metric}_per_seed": json.dumps([round(v, 4) for v in values])})
     main.append({k: rnd.get(k) for k in main[0]} if main else rnd)
     # success against start distance: bins over the val starts, pooled over seeds

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from objnav_train.evaluate import binned_interval
-from objnav_train.intervals import mean_ci, wilson
+from objnav_train.intervals import mean_ci, unit_mean_ci, wilson
 
 
 def test_confidence_interval_by_hand():
@@ -16,6 +16,10 @@ def test_confidence_interval_by_hand():
     m, lo, hi = mean_ci([0.5])
     assert m == 0.5 and math.isnan(lo) and math.isnan(hi)  # one seed: no interval
     assert mean_ci([0.3, 0.3, 0.3])[1:] == (pytest.approx(0.3), pytest.approx(0.3))
+    # a rate's or an SPL's bounds within [0, 1]: mean_ci's are -1.10..1.77 here
+    assert mean_ci([0.0, 0.0, 1.0])[1] < 0 < 1 < mean_ci([0.0, 0.0, 1.0])[2]
+    assert unit_mean_ci([0.0, 0.0, 1.0]) == (pytest.approx(1 / 3), 0.0, 1.0)
+    assert all(math.isnan(b) for b in unit_mean_ci([0.5])[1:])
 
 
 def test_wilson_interval_by_hand():

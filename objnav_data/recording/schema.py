@@ -119,7 +119,6 @@ def summary_message(*, success: bool, spl: float, path_length: float, steps: int
 
 
 # ----- the index: one row per episode file (index.parquet) -----
-DIFFICULTY_ORDER = DIFFICULTIES
 # an ordered dictionary: sorts easy < medium < hard in pyarrow and polars, not alphabetically
 DIFFICULTY_TYPE = pa.dictionary(pa.int8(), pa.string(), ordered=True)
 ID_COLUMNS = ("recording_id", "episode_uid")  # the recording's id; recording_id/record_id, unique across recordings
@@ -137,8 +136,8 @@ ROW_COLUMNS = tuple(c for c in INDEX_COLUMNS if c not in ID_COLUMNS)  # what a r
 
 def difficulty_array(values: list) -> pa.DictionaryArray:
     """Difficulties as the ordered dictionary (easy, medium, hard); anything else is null."""
-    codes = [DIFFICULTY_ORDER.index(v) if v in DIFFICULTY_ORDER else None for v in values]
-    return pa.DictionaryArray.from_arrays(pa.array(codes, pa.int8()), pa.array(DIFFICULTY_ORDER), ordered=True)
+    codes = [DIFFICULTIES.index(v) if v in DIFFICULTIES else None for v in values]
+    return pa.DictionaryArray.from_arrays(pa.array(codes, pa.int8()), pa.array(DIFFICULTIES), ordered=True)
 
 
 def recording_id_of(directory: Path) -> str:
