@@ -9,12 +9,13 @@ OUT    ?= out/demo
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 
-# Stamp files: reinstall when pyproject.toml changes.
-$(VENV)/.installed: pyproject.toml | $(PY)
+# Stamp files: reinstall when pyproject.toml or the compiled part's source changes.
+COMPILED := objnav_data/recording/packed_handoff.c
+$(VENV)/.installed: pyproject.toml $(COMPILED) | $(PY)
 	$(PY) -m pip install --quiet -e .
 	touch $@
 
-$(VENV)/.installed-dev: pyproject.toml | $(PY)
+$(VENV)/.installed-dev: pyproject.toml $(COMPILED) | $(PY)
 	$(PY) -m pip install --quiet -e '.[dev,allenact,ray]'
 	$(PY) -m pip install --quiet --no-deps allenact==0.5.4 allenact-plugins==0.5.4
 	touch $(VENV)/.installed $@
@@ -32,4 +33,4 @@ test: install-dev system-deps
 	RERUN_ANALYTICS=false $(PY) -m pytest -q
 
 clean:
-	rm -rf $(VENV) out build *.egg-info
+	rm -rf $(VENV) out build *.egg-info objnav_data/recording/packed_handoff.*.so

@@ -40,6 +40,8 @@ them the expert's (~30 steps), the same env, actions and reset seeds:
   the bare chunks either side, so that this VM's swings (single pairs of runs -29% to +105%)
   move both sides alike: four runs of it agreed within 1.5 points where 12 pairs of runs did not
   within 7 (bench/README.md, 2026-12-24, late night); the close not included;
+- the writer process's packed hand-off in C against its Python path (`handoff_paths`): `chunks`
+  with each, alternated;
 - where the writer thread's overhead comes from (224x224): the hand-off alone, the writer's Python
   without its syscalls, and all of it, each paired with a bare run; and all of it with the two
   things changed in commit 4bde69d: the hand-off through a `queue.Queue` (now a deque the thread
@@ -70,7 +72,7 @@ from objnav_data.recording.reader import Recording
 from objnav_data.recording.mcap_write import McapWriter
 from objnav_data.recording.episode_writer import index_row
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter
-from objnav_data.recording import writer_thread
+from objnav_data.recording import writer_process, writer_thread
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread
 from on_demand import have  # bench/, the script's directory
 from machine import describe  # bench/, as on_demand
@@ -366,6 +368,23 @@ def chunks(size: int, policy: str, n: int, rounds: int, tmp: Path) -> None:
     env.close()
 
 
+def handoff_paths(size: int, policy: str, n: int, rounds: int, repeats: int, tmp: Path) -> None:
+    """The writer process's packed hand-off in C (`packed_handoff.c`) against its Python path, as
+    `chunks` measures them, the two alternated `repeats` times: what the compiled part buys."""
+    if writer_process.HANDOFF is None:
+        print("  the C hand-off is not built here: nothing to compare")
+        return
+    built = writer_process.HANDOFF
+    try:
+        for r in range(repeats):
+            for name, handoff in (("C", built), ("Python", None)):
+                writer_process.HANDOFF = handoff
+                print(f"  {name:<6}", end="", flush=True)
+                chunks(size, policy, n, rounds, tmp / f"handoff{name}{r}")
+    finally:
+        writer_process.HANDOFF = built
+
+
 def recording_length(size: int, lengths: tuple[int, ...], rounds: int, tmp: Path) -> None:
     """The default writer (the thread) and the writer process on random-policy episodes in
     recordings of several lengths: what a recording pays once (its close writes the index; first
@@ -609,6 +628,8 @@ def main() -> None:
     ap.add_argument("--short", type=int, default=200, help="random-policy episodes per round")
     args = ap.parse_args()
     print(describe(), flush=True)
+    print("the writer process's packed hand-off: " + ("C" if writer_process.HANDOFF is not None else
+                                                       "Python (objnav_data/recording/packed_handoff.c not built)"))
     if not have("jax", "minari[create]"):  # Minari's DataCollector needs jax
         return
     tmp = Path(tempfile.mkdtemp(prefix="objnav-bench-"))
@@ -630,6 +651,8 @@ def main() -> None:
         for size in (224, 64):
             chunks(size, "wander", 1, 15 * args.rounds, tmp)
             chunks(size, "random", 20, 100 * args.rounds, tmp)
+        print("the packed hand-off in C against its Python path, as chunks measure them (alternated):")
+        handoff_paths(224, "random", 20, 50 * args.rounds, 2, tmp)
         print("recordings of short episodes, by length:")
         recording_length(224, (200, 1000), args.rounds, tmp)
         print("codecs at 224x224 (expert episodes):")

@@ -84,18 +84,53 @@ def test_same_files_as_the_inline_writer(tmp_path, monkeypatch, size, ring, dept
     assert writer_of(tmp_path / "process") is None  # the child held the lock too, and let it go
 
 
-@pytest.mark.parametrize("size, depth", [(SIZE, False), (64, True)])
-def test_steps_packed_into_the_log_write_what_the_inline_writer_writes(tmp_path, monkeypatch, size, depth):
-    """Without policy outputs a single env's begins and steps, ends included, go packed into the
-    shared log (`step_log`), not pickled: the files decode to the inline writer's, every field of
-    every step, frames and depth."""
-    from objnav_data.recording import step_log
+class CountingHandoff:
+    """`writer_process.HANDOFF` (the C hand-off) with its packed steps' ends and begins' episodes noted."""
 
-    packed, begun = [], []
+    def __init__(self, real, steps: list, begun: list) -> None:
+        self.real, self.steps, self.begun = real, steps, begun
+
+    def step(self, *a):
+        done = self.real.step(*a)
+        if done:
+            self.steps.append(a[6])
+        return done
+
+    def begin(self, *a):
+        done = self.real.begin(*a)
+        if done:
+            self.begun.append(a[2])
+        return done
+
+
+def count_packed(monkeypatch, compiled: bool = True) -> tuple[list, list, list, list]:
+    """Lists that note each packed step's end bytes and each packed begin's episode number, by the
+    Python path (`step_log.LogWriter`) and by the C hand-off (where built; none if not `compiled`)."""
+    from objnav_data.recording import step_log, writer_process
+
+    packed, begun, in_c, begun_in_c = [], [], [], []
     step, begin = step_log.LogWriter.step, step_log.LogWriter.begin
     monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (packed.append(a[-1]), step(self, *a))[1])
     monkeypatch.setattr(step_log.LogWriter, "begin", lambda self, *a: (begun.append(a[0]), begin(self, *a))[1])
+    monkeypatch.setattr(writer_process, "HANDOFF", CountingHandoff(writer_process.HANDOFF, in_c, begun_in_c)
+                        if compiled and writer_process.HANDOFF is not None else None)
+    return packed, begun, in_c, begun_in_c
+
+
+@pytest.mark.parametrize("size, depth, compiled", [(SIZE, False, False), (SIZE, False, True), (64, True, True)])
+def test_steps_packed_into_the_log_write_what_the_inline_writer_writes(tmp_path, monkeypatch, size, depth, compiled):
+    """Without policy outputs a single env's begins and steps, ends included, go packed into the
+    shared log (`step_log`), not pickled: the files decode to the inline writer's, every field of
+    every step, frames and depth. Packed by the C hand-off where it is built and the frames are rgb
+    alone (`compiled`), else by the Python path."""
+    from objnav_data.recording import step_log, writer_process
+
+    if compiled and writer_process.HANDOFF is None:
+        pytest.skip("the C hand-off is not built here (x86-64 only)")
+    packed, begun, in_c, begun_in_c = count_packed(monkeypatch, compiled)
     record_random(tmp_path / "process", "process", size=size, depth=depth, policy_out=False)
+    assert (in_c, begun_in_c) == ([], []) if depth or not compiled else (packed, begun) == ([], [])
+    packed, begun = packed + in_c, begun + begun_in_c
     record_random(tmp_path / "inline", "inline", size=size, depth=depth, policy_out=False)
     steps = Recording(tmp_path / "inline").index.column("steps").to_pylist()
     assert len(packed) == (sum(steps) if step_log.ORDERED else 0)
@@ -136,11 +171,10 @@ def test_an_end_too_long_for_its_slot_goes_pickled(tmp_path, monkeypatch):
 
     real_end = objectnav_env.EpisodeEnd
     monkeypatch.setattr(objectnav_env, "EpisodeEnd", lambda **kw: real_end(**{**kw, "ended_by": kw["ended_by"] * 20}))
-    ends = []
-    step = step_log.LogWriter.step
-    monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (ends.append(a[-1]), step(self, *a))[1])
+    python, _, in_c, _ = count_packed(monkeypatch)
     record_random(tmp_path / "process", "process", policy_out=False)
     record_random(tmp_path / "inline", "inline", policy_out=False)
+    ends = python + in_c  # each packed step's end bytes, whichever path packed it
     assert ends and not any(ends) if step_log.ORDERED else not ends
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")
 
@@ -155,11 +189,10 @@ def test_an_end_with_names_other_than_the_envs_goes_pickled_in_its_slot(tmp_path
     real_end = objectnav_env.EpisodeEnd
     odd = {"difficulty": "very hard", "shortest_path_length": float("nan")}
     monkeypatch.setattr(objectnav_env, "EpisodeEnd", lambda **kw: real_end(**{**kw, **odd}))
-    ends = []
-    step = step_log.LogWriter.step
-    monkeypatch.setattr(step_log.LogWriter, "step", lambda self, *a: (ends.append(a[-1]), step(self, *a))[1])
+    python, _, in_c, _ = count_packed(monkeypatch)
     record_random(tmp_path / "process", "process", policy_out=False)
     record_random(tmp_path / "inline", "inline", policy_out=False)
+    ends = python + in_c  # each packed step's end bytes, whichever path packed it
     if step_log.ORDERED:
         assert [end[0] for end in ends if end] == [0x80] * 6  # pickle's PROTO opcode, one end an episode
     assert recording_digest(tmp_path / "process") == recording_digest(tmp_path / "inline")

@@ -25,7 +25,9 @@ CAPACITY = 8 << 20  # bytes: ~55 224x224 frames, ~20 vector steps of 32 64x64 fr
 # rings of 1, 2 and 8 MB alike, and rings of 1-2 MB made the stepping side wait for the child
 MIN_BYTES = 4096  # smaller arrays travel in the message itself
 _ALIGN = 64
-_CONTROL = 64  # bytes after the ring: two uint64 words, the child's read position and its replies
+_CONTROL = 64  # bytes after the ring: uint64 words, the child's read position and its replies, then the
+# stepping side's head and floor (its own, kept there so that the C hand-off, `packed_handoff.c`, shares them)
+RELEASED, REPLIES, HEAD, FLOOR = range(4)  # the control words' indices
 
 
 class RingArray(NamedTuple):
@@ -88,28 +90,32 @@ class RingWriter:
     def __init__(self, capacity: int | None = None) -> None:
         self.capacity = capacity = capacity or CAPACITY
         self.fd, self._keep = shared_file(capacity)
-        self._map = mmap.mmap(self.fd, capacity + _CONTROL)
+        self._map = self.memory = mmap.mmap(self.fd, capacity + _CONTROL)  # (`memory`: the C hand-off's)
         # how far the child has read, its replies sent (`released`, `replies`; read directly on a packed step's
-        # path, where a property's call is ~1.3k instructions)
-        self.control = control_words(self._map, capacity)
-        self.head = 0  # ring positions (bytes, ever increasing): placed up to here
-        self._floor = 0  # ... and nothing unread before here (where a jump to a lap's start began)
+        # path, where a property's call is ~1.3k instructions); then ring positions (bytes, ever increasing):
+        # placed up to `head`, and nothing unread before the floor (where a jump to a lap's start began)
+        self.control = control_words(self._map, capacity, 4)
+
+    @property
+    def head(self) -> int:
+        """Ring position up to which arrays are placed."""
+        return self.control[HEAD]
 
     @property
     def released(self) -> int:
         """Ring position up to which the child has taken the arrays out (or nothing was placed)."""
-        return max(self.control[0], self._floor)
+        return max(self.control[RELEASED], self.control[FLOOR])
 
     @property
     def replies(self) -> int:
         """Replies the child has sent so far."""
-        return self.control[1]
+        return self.control[REPLIES]
 
     def place(self, array: np.ndarray) -> RingArray | None:
         """`array` copied into the ring, or None while the child has not read far enough for it
         (or ever, for an array larger than the ring)."""
         offset = self.put(array)
-        return None if offset is None else RingArray(offset, array.shape, array.dtype.str, self.head)
+        return None if offset is None else RingArray(offset, array.shape, array.dtype.str, self.control[HEAD])
 
     def put(self, array: np.ndarray) -> int | None:
         """`place` without its token: the array's offset (its end is `head` now), or None. A packed
@@ -131,23 +137,24 @@ class RingWriter:
         if offset is None:
             return None
         self._map[offset:offset + n] = data
-        return RingArray(offset, (n,), "|u1", self.head)
+        return RingArray(offset, (n,), "|u1", self.control[HEAD])
 
     def _room(self, size: int) -> int | None:
         """The offset of `size` bytes of the ring taken for the next array (None: not free yet)."""
-        start = self.head
-        released = max(self.control[0], self._floor)  # (`released`, written out)
+        control, capacity = self.control, self.capacity
+        start = control[HEAD]
+        released = max(control[RELEASED], control[FLOOR])  # (`released`, written out)
         empty = start == released  # the child has taken everything out
-        if start % self.capacity and (empty or start % self.capacity + size > self.capacity):
+        if start % capacity and (empty or start % capacity + size > capacity):
             # on at the next lap: never across the end, and from the start whenever the ring is
             # empty, so that the same few slots, still in cache, serve a child that keeps up
-            start += self.capacity - start % self.capacity
+            start += capacity - start % capacity
             if empty:  # the lap's rest was skipped, not placed: nothing before `start` waits to be read
-                self._floor = released = start
-        if start + size - released > self.capacity:
+                control[FLOOR] = released = start
+        if start + size - released > capacity:
             return None
-        self.head = start + size
-        return start % self.capacity
+        control[HEAD] = start + size
+        return start % capacity
 
     def close(self) -> None:
         self.control.release()

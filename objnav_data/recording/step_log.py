@@ -13,9 +13,10 @@ stepping side the head (slots published), the child the tail (slots read).
 A message is the child's once its slot is published: the head is stored after the slot's bytes
 (and the frames' before them), and on x86-64 other cores see stores in that order. Elsewhere
 (`ORDERED` false) every message goes down the pipe, whose syscalls order them, and the slots only
-count. Measured (bench/README.md, 2026-12-24; 200 random-policy episodes at 224x224, 6 pairs
-alternated): a prototype +14.9% over the bare loop against the pipe's +26.9%; the commit +17.9%
-against the writer thread's +30.1%."""
+count. `packed_handoff.c` writes a packed step's and begin's slots as `LogWriter` does, in C, and
+publishes them through the same head. Measured (bench/README.md, 2026-12-24; 200 random-policy
+episodes at 224x224, 6 pairs alternated): a prototype +14.9% over the bare loop against the pipe's
++26.9%; the commit +17.9% against the writer thread's +30.1%."""
 
 from __future__ import annotations
 
@@ -71,6 +72,7 @@ class _Log:
             self.fd, self._keep = fd, None
             self._map = child_map(self.fd, SLOTS * SLOT_BYTES + 64)
         self._control = control_words(self._map, SLOTS * SLOT_BYTES)  # head, tail
+        self.memory = self._map  # (the C hand-off's)
 
     def close(self) -> None:
         self._control.release()
@@ -82,13 +84,14 @@ class _Log:
 class LogWriter(_Log):
     """The stepping side: slots filled and published in order."""
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.head = 0
+    @property
+    def head(self) -> int:
+        """Slots published (this side's control word: the C hand-off, `packed_handoff.c`, publishes too)."""
+        return self._control[0]
 
     @property
     def full(self) -> bool:
-        return self.head - self._control[1] >= SLOTS
+        return self._control[0] - self._control[1] >= SLOTS
 
     def step(self, episode: int, action: int, goal: int, frames: tuple[int, int, int, int], rec,
              end: bytes = b"") -> bool:
@@ -96,8 +99,9 @@ class LogWriter(_Log):
         end of 0: no depth) and its `StepRecord` packed into a slot, and at its end the
         `end_fields` of its EpisodeEnd. False, and nothing done, while the log is full (`full`,
         written out, as is `_publish`: the packed step's path)."""
-        head = self.head
-        if head - self._control[1] >= SLOTS:
+        control = self._control
+        head = control[0]
+        if head - control[1] >= SLOTS:
             return False
         x, y, z = rec.position
         g, b = rec.geodesic_distance, rec.reward_breakdown
@@ -108,8 +112,7 @@ class LogWriter(_Log):
                        math.nan if g is None else g, rec.reward, *_BREAKDOWN(b), len(end))
         if end:
             self._map[at + STEP.size:at + STEP.size + len(end)] = end
-        self.head = head = head + 1
-        self._control[0] = head  # after the slot's bytes
+        control[0] = head + 1  # after the slot's bytes
         return True
 
     def begin(self, episode: int, frames: tuple[int, int, int, int], fields) -> bool:
@@ -118,7 +121,7 @@ class LogWriter(_Log):
         is full."""
         if self.full:
             return False
-        BEGIN.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_BEGIN, episode, *frames,
+        BEGIN.pack_into(self._map, self._control[0] % SLOTS * SLOT_BYTES, K_BEGIN, episode, *frames,
                         fields.offset, fields.shape[0], fields.end)
         self._publish()
         return True
@@ -127,7 +130,8 @@ class LogWriter(_Log):
         """A pickled message, placed in the frame ring (`token`: its `RingArray`)."""
         if self.full:
             return False
-        PICKLED.pack_into(self._map, self.head % SLOTS * SLOT_BYTES, K_PICKLED, token.offset, token.shape[0], token.end)
+        PICKLED.pack_into(self._map, self._control[0] % SLOTS * SLOT_BYTES, K_PICKLED, token.offset, token.shape[0],
+                          token.end)
         self._publish()
         return True
 
@@ -135,13 +139,12 @@ class LogWriter(_Log):
         """A message about to go down the pipe: the child reads it there, in its turn."""
         if self.full:
             return False
-        self._map[self.head % SLOTS * SLOT_BYTES] = K_PIPE
+        self._map[self._control[0] % SLOTS * SLOT_BYTES] = K_PIPE
         self._publish()
         return True
 
     def _publish(self) -> None:
-        self.head += 1
-        self._control[0] = self.head  # after the slot's bytes
+        self._control[0] += 1  # after the slot's bytes
 
 
 class LogReader(_Log):

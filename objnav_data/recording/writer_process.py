@@ -8,7 +8,10 @@ with policy outputs) pickled into the ring, or down a pipe when too large for it
 the recording's index as well (`index`), so the stepping side builds no Arrow table. Neither side
 makes a syscall for the other in the steady state: the child naps on a timer when the log is
 empty, and tells how far it has read the ring and the log, and how many replies it has sent, in
-control words. A fresh interpreter is ready ~0.4 s after its start (its imports ~0.17 s, pyarrow's
+control words. Where it is built (x86-64), a packed step or begin whose frames are rgb alone is
+handed over in C (`packed_handoff.c`, `HANDOFF`: the same bytes, 5-step 224x224 episodes recorded
+at +6.0-6.8% against +9.6-11.1% in Python, bench/README.md, 2026-12-25); anything it declines takes
+the Python path. A fresh interpreter is ready ~0.4 s after its start (its imports ~0.17 s, pyarrow's
 first use ~0.1 s): `RecordingWriter.start` starts it before the envs are made.
 
 Crash safety: a message is the child's once published, so a kill of this process loses nothing it
@@ -31,10 +34,15 @@ import numpy as np
 
 from objnav_data.env.records import EpisodeStart
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.frame_ring import MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
+from objnav_data.recording.frame_ring import HEAD, MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
 from objnav_data.recording.step_log import (ORDERED, LogWriter, begin_fields, end_fields, frames_like, packable,
                                             packed_frames)
 from objnav_data.recording.writer_thread import owned_array
+
+try:  # the packed hand-off in C, where it was built (x86-64 with a compiler); else the Python path alone
+    from objnav_data.recording import packed_handoff as HANDOFF
+except ImportError:
+    HANDOFF = None
 
 CHILD = "objnav_data.recording.writer_child"  # the module the child runs
 # ... isolated (-I: no script directory, current directory or PYTHON* variables on its path), with
@@ -69,10 +77,11 @@ class WriterProcess:
         os.close(replies_out)
         self._jobs, self._replies_in = Connection(jobs_out, readable=False), Connection(replies_in, writable=False)
         self._sent: dict[int, object] = {}  # id -> what `_once` has sent
-        self._episodes: dict[str, tuple[int, tuple | None]] = {}  # record id in flight -> its number, `frames_like`
+        self._episodes: dict[str, tuple] = {}  # record id in flight -> its number, `frames_like`, `handoff_spec`
         self._begun = 0  # episodes begun: the next one's number in the log
         self._shapes: dict | None = None  # the last episode's `packed_frames`
         self._like: tuple | None = None  # ... as `frames_like`
+        self._spec: tuple | None = None  # ... as `HANDOFF` checks them (`handoff_spec`)
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self.bytes = 0  # of the files the child has reported
         self._error: BaseException | None = None
@@ -88,18 +97,22 @@ class WriterProcess:
         (`step_log.begin_fields`); otherwise pickled (an EpisodeStart pickled whole cost ~40 us, most
         of it the config)."""
         number, self._begun = self._begun, self._begun + 1
-        like = self._like  # the last episode's frames: most often this one's too
+        like, spec = self._like, self._spec  # the last episode's frames: most often this one's too
         packed = packable(obs, first, like)
         if not packed:
             self._shapes = packed_frames(obs, self._ring.capacity)
             self._like = like = frames_like(self._shapes)
+            self._spec = spec = handoff_spec(like) if HANDOFF is not None else None
             packed = packable(obs, first, like)
-        self._episodes[record_id] = (number, like)
+        self._episodes[record_id] = (number, like, spec)
         self._take_in()
         grid, config = self._once(start.grid), self._once(start.config)
         fields = begin_fields(record_id, start, grid, config, self._once(self._shapes), obs["goal"], first, policy,
                               seed) if packed else None
         if fields is not None and len(fields) * 4 <= self._ring.capacity:  # (else pickled whole, or piped)
+            if spec is not None and HANDOFF.begin(self._ring.memory, self._log.memory, number, obs, first, fields,
+                                                  *spec):
+                return
             frames = self._frames(obs, like)
             at = self._ring.place_bytes(fields) or self._place(self._ring, np.frombuffer(fields, np.uint8))
             log = self._log
@@ -131,14 +144,21 @@ class WriterProcess:
         ring = self._ring
         if ring.control[1] > self._heard:  # (`ring.replies`)
             self._replies()
-        number, like = self._episodes[record_id]
+        number, like, spec = self._episodes[record_id]
+        if spec is not None and policy_out is None:  # in C where it can
+            tail = b"" if end is None else end_fields(end)
+            if tail is not None and HANDOFF.step(ring.memory, self._log.memory, number, action, obs, record, tail,
+                                                 *spec):
+                if end is not None:
+                    del self._episodes[record_id]
+                return
         packed = policy_out is None and packable(obs, record, like)
         tail = (b"" if end is None else end_fields(end)) if packed else None  # None: the end does not fit
         if tail is not None:
             if len(like) == 1:  # rgb alone
                 rgb = obs["rgb"]
                 at = ring.put(rgb)
-                frames = (at, ring.head, 0, 0) if at is not None else (*self._spot(ring, rgb), 0, 0)
+                frames = (at, ring.control[HEAD], 0, 0) if at is not None else (*self._spot(ring, rgb), 0, 0)
             else:
                 frames = self._frames(obs, like)
             log = self._log
@@ -236,7 +256,7 @@ class WriterProcess:
         """`array` put in the ring, once there is room for it: its offset and end."""
         while (offset := ring.put(array)) is None:  # the child has not read that far yet
             self._wait(lambda position=ring.released + 1: ring.released >= position)
-        return offset, ring.head
+        return offset, ring.control[HEAD]
 
     def _wait(self, ready) -> None:
         """Until `ready()`: the child is at work on what it has; a short nap between looks at its
@@ -345,3 +365,11 @@ def _widen(fd: int) -> None:
         fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
     except (ImportError, OSError):
         pass
+
+
+def handoff_spec(like: tuple | None) -> tuple | None:
+    """What `HANDOFF` checks an episode's frames against, (shape, buffer format), where it packs
+    them: rgb alone, of a native dtype (else None: the Python path)."""
+    if like is None or len(like) != 1 or not like[0][2].isnative:
+        return None
+    return like[0][1], like[0][2].char
