@@ -7,7 +7,7 @@
  * Why C: the recorder's calls are most of what recording costs a random policy's 5-step episodes,
  * and in Python a packed 224x224 step cost the stepping side 18-19 us between env steps and a begin
  * 67-70; here 11.4 and 47.5 (most of them the frame's copy and the begin's pickled fields), and
- * such episodes are recorded at +6.5-7.0% over the bare env loop against +9.6-11.7% (bench/README.md,
+ * such episodes are recorded at +6.0-7.0% over the bare env loop against +9.6-11.7% (bench/README.md,
  * 2026-12-25). Frames are copied with non-temporal stores: they go to memory for the child to read
  * instead of filling this core's cache, where the env keeps its scene.
  *

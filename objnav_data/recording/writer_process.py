@@ -10,7 +10,7 @@ makes a syscall for the other in the steady state: the child naps on a timer whe
 empty, and tells how far it has read the ring and the log, and how many replies it has sent, in
 control words. Where it is built (x86-64), a packed step or begin whose frames are rgb alone is
 handed over in C (`packed_handoff.c`, `HANDOFF`: the same bytes, 5-step 224x224 episodes recorded
-at +6.0-6.8% against +9.6-11.1% in Python, bench/README.md, 2026-12-25); anything it declines takes
+at +6.0-7.0% against +9.6-11.7% in Python, bench/README.md, 2026-12-25); anything it declines takes
 the Python path. A fresh interpreter is ready ~0.4 s after its start (its imports ~0.17 s, pyarrow's
 first use ~0.1 s): `RecordingWriter.start` starts it before the envs are made.
 
