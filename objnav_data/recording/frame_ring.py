@@ -90,11 +90,11 @@ class RingWriter:
     def __init__(self, capacity: int | None = None) -> None:
         self.capacity = capacity = capacity or CAPACITY
         self.fd, self._keep = shared_file(capacity)
-        self._map = self.memory = mmap.mmap(self.fd, capacity + _CONTROL)  # (`memory`: the C hand-off's)
+        self.memory = mmap.mmap(self.fd, capacity + _CONTROL)  # (the C hand-off writes it too)
         # how far the child has read, its replies sent (`released`, `replies`; read directly on a packed step's
         # path, where a property's call is ~1.3k instructions); then ring positions (bytes, ever increasing):
         # placed up to `head`, and nothing unread before the floor (where a jump to a lap's start began)
-        self.control = control_words(self._map, capacity, 4)
+        self.control = control_words(self.memory, capacity, 4)
 
     @property
     def head(self) -> int:
@@ -124,9 +124,9 @@ class RingWriter:
         if offset is None:
             return None
         if array.flags.c_contiguous and array.dtype.isnative:  # the array's own buffer: 0.8 us less than numpy
-            self._map[offset:offset + array.nbytes] = array
+            self.memory[offset:offset + array.nbytes] = array
         else:
-            np.copyto(np.ndarray(array.shape, array.dtype, buffer=self._map, offset=offset), array)
+            np.copyto(np.ndarray(array.shape, array.dtype, buffer=self.memory, offset=offset), array)
         return offset
 
     def place_bytes(self, data: bytes) -> RingArray | None:
@@ -136,7 +136,7 @@ class RingWriter:
         offset = self._room((n + _ALIGN - 1) // _ALIGN * _ALIGN)
         if offset is None:
             return None
-        self._map[offset:offset + n] = data
+        self.memory[offset:offset + n] = data
         return RingArray(offset, (n,), "|u1", self.control[HEAD])
 
     def _room(self, size: int) -> int | None:
@@ -158,7 +158,7 @@ class RingWriter:
 
     def close(self) -> None:
         self.control.release()
-        self._map.close()
+        self.memory.close()
         if self._keep is None:
             os.close(self.fd)
         else:
@@ -169,8 +169,8 @@ class RingReader:
     """The child's side: arrays copied out of the ring, and how far it has read."""
 
     def __init__(self, fd: int, capacity: int) -> None:
-        self._map = child_map(fd, capacity + _CONTROL)
-        self._control = control_words(self._map, capacity)
+        self.memory = child_map(fd, capacity + _CONTROL)
+        self._control = control_words(self.memory, capacity)
 
     @property
     def read_to(self) -> int:
@@ -196,7 +196,7 @@ class RingReader:
     def bytes_at(self, offset: int, n: int) -> bytes:
         """`n` bytes placed at `offset` (a pickled message), copied out; their room is given back
         by `release`, once what the message stands for is out too."""
-        return self._map[offset:offset + n]
+        return self.memory[offset:offset + n]
 
     def release(self, end: int) -> None:
         """Give back the ring up to position `end` (after what is before it was copied out)."""
@@ -205,11 +205,11 @@ class RingReader:
 
     def _view(self, token: RingArray) -> np.ndarray:
         count = int(np.prod(token.shape, dtype=np.int64))
-        return np.frombuffer(self._map, np.dtype(token.dtype), count, token.offset).reshape(token.shape)
+        return np.frombuffer(self.memory, np.dtype(token.dtype), count, token.offset).reshape(token.shape)
 
     def close(self) -> None:
         self._control.release()
-        self._map.close()
+        self.memory.close()
 
     def restore(self, message: tuple | None) -> tuple | None:
         """`message` with every `RingArray` (`RingRows`) in its dicts replaced by the array it stands

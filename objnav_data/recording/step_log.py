@@ -67,16 +67,15 @@ class _Log:
     def __init__(self, fd: int | None = None) -> None:
         if fd is None:
             self.fd, self._keep = shared_file(SLOTS * SLOT_BYTES)
-            self._map = mmap.mmap(self.fd, SLOTS * SLOT_BYTES + 64)
+            self.memory = mmap.mmap(self.fd, SLOTS * SLOT_BYTES + 64)
         else:  # the child's
             self.fd, self._keep = fd, None
-            self._map = child_map(self.fd, SLOTS * SLOT_BYTES + 64)
-        self._control = control_words(self._map, SLOTS * SLOT_BYTES)  # head, tail
-        self.memory = self._map  # (the C hand-off's)
+            self.memory = child_map(self.fd, SLOTS * SLOT_BYTES + 64)
+        self._control = control_words(self.memory, SLOTS * SLOT_BYTES)  # head, tail
 
     def close(self) -> None:
         self._control.release()
-        self._map.close()
+        self.memory.close()
         if self._keep is not None:
             self._keep.close()
 
@@ -106,12 +105,12 @@ class LogWriter(_Log):
         x, y, z = rec.position
         g, b = rec.geodesic_distance, rec.reward_breakdown
         at = head % SLOTS * SLOT_BYTES
-        STEP.pack_into(self._map, at, K_STEP, episode, action, goal, *frames, rec.step,
+        STEP.pack_into(self.memory, at, K_STEP, episode, action, goal, *frames, rec.step,
                        x, y, z, rec.rotation, rec.horizon, rec.last_action_success, rec.target_visible,
                        rec.target_seen, rec.cell, rec.cell_visits, rec.cells_visited, rec.n_grid, rec.path_length,
                        math.nan if g is None else g, rec.reward, *_BREAKDOWN(b), len(end))
         if end:
-            self._map[at + STEP.size:at + STEP.size + len(end)] = end
+            self.memory[at + STEP.size:at + STEP.size + len(end)] = end
         control[0] = head + 1  # after the slot's bytes
         return True
 
@@ -121,7 +120,7 @@ class LogWriter(_Log):
         is full."""
         if self.full:
             return False
-        BEGIN.pack_into(self._map, self._control[0] % SLOTS * SLOT_BYTES, K_BEGIN, episode, *frames,
+        BEGIN.pack_into(self.memory, self._control[0] % SLOTS * SLOT_BYTES, K_BEGIN, episode, *frames,
                         fields.offset, fields.shape[0], fields.end)
         self._publish()
         return True
@@ -130,7 +129,7 @@ class LogWriter(_Log):
         """A pickled message, placed in the frame ring (`token`: its `RingArray`)."""
         if self.full:
             return False
-        PICKLED.pack_into(self._map, self._control[0] % SLOTS * SLOT_BYTES, K_PICKLED, token.offset, token.shape[0],
+        PICKLED.pack_into(self.memory, self._control[0] % SLOTS * SLOT_BYTES, K_PICKLED, token.offset, token.shape[0],
                           token.end)
         self._publish()
         return True
@@ -139,7 +138,7 @@ class LogWriter(_Log):
         """A message about to go down the pipe: the child reads it there, in its turn."""
         if self.full:
             return False
-        self._map[self._control[0] % SLOTS * SLOT_BYTES] = K_PIPE
+        self.memory[self._control[0] % SLOTS * SLOT_BYTES] = K_PIPE
         self._publish()
         return True
 
@@ -159,20 +158,20 @@ class LogReader(_Log):
         return self._control[0]
 
     def kind(self) -> int:
-        return self._map[self.tail % SLOTS * SLOT_BYTES] if ORDERED else K_PIPE
+        return self.memory[self.tail % SLOTS * SLOT_BYTES] if ORDERED else K_PIPE
 
     def step(self) -> tuple[tuple, bytes]:
         """The packed step's values (STEP's, but the last) and its end's bytes (b"": none)."""
         at = self.tail % SLOTS * SLOT_BYTES
-        values = STEP.unpack_from(self._map, at)
+        values = STEP.unpack_from(self.memory, at)
         n = values[-1]
-        return values[:-1], self._map[at + STEP.size:at + STEP.size + n] if n else b""
+        return values[:-1], self.memory[at + STEP.size:at + STEP.size + n] if n else b""
 
     def begin(self) -> tuple:
-        return BEGIN.unpack_from(self._map, self.tail % SLOTS * SLOT_BYTES)
+        return BEGIN.unpack_from(self.memory, self.tail % SLOTS * SLOT_BYTES)
 
     def pickled(self) -> tuple[int, int, int]:
-        return PICKLED.unpack_from(self._map, self.tail % SLOTS * SLOT_BYTES)[1:]
+        return PICKLED.unpack_from(self.memory, self.tail % SLOTS * SLOT_BYTES)[1:]
 
     def read(self) -> None:
         """The slot at the tail is done with: the stepping side may fill it again."""
