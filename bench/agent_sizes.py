@@ -19,6 +19,7 @@ import torch
 
 from objnav_train.models import make_agent, model_config
 from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
 
 SIZES = {  # name: ModelConfig fields
     "default (16,16,32 -> 32, GRU 128)": {},
@@ -64,8 +65,8 @@ def policy_ms(agent, n: int = 32, reps: int = 20) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--rounds", type=positive_int, default=5)
+    ap.add_argument("--threads", type=positive_int, default=2)
     args = ap.parse_args()
     print(describe(), flush=True)
     torch.set_num_threads(args.threads)

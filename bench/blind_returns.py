@@ -19,15 +19,16 @@ import numpy as np
 from objnav_data.env import make_env
 from objnav_train.evaluate import spread_indices
 from train_easy import easy_env  # the same task as the training bench (bench/ is on the path when run)
+from arg_types import fraction, positive_int  # bench/, the script's directory
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--reward", nargs="+", default=["baseline", "explore-till-seen-count"])
-    ap.add_argument("--actions", type=int, default=4, choices=(4, 6))
-    ap.add_argument("--episodes", type=int, default=240, help="easy train episodes, spread over the scenes")
-    ap.add_argument("--scenes", type=int, default=24)
-    ap.add_argument("--stop-probs", type=float, nargs="+", default=[1.0, 0.25, 0.1, 0.05, 0.02])
+    ap.add_argument("--actions", type=positive_int, default=4, choices=(4, 6))
+    ap.add_argument("--episodes", type=positive_int, default=240, help="easy train episodes, spread over the scenes")
+    ap.add_argument("--scenes", type=positive_int, default=24)
+    ap.add_argument("--stop-probs", type=fraction, nargs="+", default=[1.0, 0.25, 0.1, 0.05, 0.02])
     args = ap.parse_args()
     for reward in args.reward:
         env = make_env(replace(easy_env(reward, args.scenes, args.actions), order="sequential"))

@@ -26,6 +26,7 @@ from objnav_data.env.rewards import reward_config
 from objnav_data.env.vector import make_vector_env
 from objnav_train.config import TrainConfig
 from objnav_train.models import make_agent
+from arg_types import positive_int  # bench/, the script's directory
 
 
 def act(agent, obs: dict, hidden: torch.Tensor):
@@ -66,8 +67,8 @@ def overlapped(agent, groups, n: int, steps: int, pool: ThreadPoolExecutor) -> f
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=256, help="vector steps per measurement")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--steps", type=positive_int, default=256, help="vector steps per measurement")
+    ap.add_argument("--rounds", type=positive_int, default=3)
     args = ap.parse_args()
     base = TrainConfig()
     env_cfg = replace(base.env, reward=reward_config("explore-till-seen-count"))

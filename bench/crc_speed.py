@@ -19,6 +19,7 @@ from isal import isal_zlib
 
 from objnav_data.env import make_env
 from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
 
 CRCS = {"zlib": zlib.crc32, "isal": isal_zlib.crc32}
 
@@ -48,7 +49,7 @@ def threaded(fn, buf: bytes, n: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeat", type=int, default=2000)
+    ap.add_argument("--repeat", type=positive_int, default=2000)
     args = ap.parse_args()
     print(describe(), flush=True)
     buffers = {}

@@ -40,6 +40,7 @@ import numpy as np
 
 from env_speed import bench_env, loops  # bench/, the script's directory
 from machine import describe  # bench/, likewise
+from arg_types import nonnegative_int, positive_int  # bench/, the script's directory
 
 HELPER = """#include <valgrind/callgrind.h>
 void objnav_cg_start(void) { CALLGRIND_ZERO_STATS; CALLGRIND_START_INSTRUMENTATION; }
@@ -135,12 +136,13 @@ def count(side: str, args, helper: Path, folder: Path) -> int:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=600)
-    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--steps", type=positive_int, default=600)
+    ap.add_argument("--size", type=positive_int, default=64)
     ap.add_argument("--reward", default="explore-till-seen-count")
-    ap.add_argument("--vector-envs", type=int, default=32)
-    ap.add_argument("--vector-steps", type=int, default=40)
-    ap.add_argument("--resets", type=int, default=200, help="episode resets (each with a Stop) to count; 0: none")
+    ap.add_argument("--vector-envs", type=positive_int, default=32)
+    ap.add_argument("--vector-steps", type=positive_int, default=40)
+    ap.add_argument("--resets", type=nonnegative_int, default=200,
+                    help="episode resets (each with a Stop) to count; 0: none")
     ap.add_argument("--child", choices=("env", "raw", "vector", "one-by-one", "env-reset", "raw-reset"))
     ap.add_argument("--helper")
     args = ap.parse_args()

@@ -18,6 +18,7 @@ import numpy as np
 
 from objnav_data.env import make_env
 from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
 
 
 def bench_env(size: int, reward: str):
@@ -75,8 +76,8 @@ def loops(env, steps: int, stop_p: float, rng: np.random.Generator) -> tuple:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--steps", type=positive_int, default=3000)
+    ap.add_argument("--size", type=positive_int, default=64)
     ap.add_argument("--reward", default="explore-till-seen-count")
     args = ap.parse_args()
     print(describe(), flush=True)

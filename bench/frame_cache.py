@@ -22,6 +22,7 @@ from objnav_data.env.rewards import reward_config
 from objnav_data.env.vector import make_vector_env
 from objnav_data.sim.render import FRAME_CACHE_BYTES
 from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
 
 STOP = 5  # the last of the six actions
 
@@ -41,10 +42,10 @@ def run(venv, n: int, steps: int, p_stop: float, rng: np.random.Generator) -> fl
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=8192)
-    ap.add_argument("--envs", type=int, default=32)
-    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--rounds", type=positive_int, default=5)
+    ap.add_argument("--steps", type=positive_int, default=8192)
+    ap.add_argument("--envs", type=positive_int, default=32)
+    ap.add_argument("--size", type=positive_int, default=64)
     args = ap.parse_args()
     print(describe(), flush=True)
     n = args.envs

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from objnav_data.recording.writer import RecorderOptions, RecordingWriter
+from arg_types import positive_int  # bench/, the script's directory
 
 
 class Finished:
@@ -41,7 +42,7 @@ def rss_mb() -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--episodes", type=int, default=100_000)
+    ap.add_argument("--episodes", type=positive_int, default=100_000)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         w = RecordingWriter(Path(tmp) / "r", RecorderOptions(writer="inline"))

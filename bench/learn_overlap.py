@@ -28,12 +28,13 @@ from objnav_train.config import TrainConfig
 from objnav_train.learner import Learner
 from objnav_train.live_sampler import LiveSampler
 from objnav_train.run import seeded_agent
+from arg_types import positive_int  # bench/, the script's directory
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--updates", type=int, default=4, help="timed updates per measurement")
-    ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--updates", type=positive_int, default=4, help="timed updates per measurement")
+    ap.add_argument("--rounds", type=positive_int, default=4)
     args = ap.parse_args()
     cfg = TrainConfig()
     torch.set_num_threads(cfg.threads)

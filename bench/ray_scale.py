@@ -21,6 +21,7 @@ from pathlib import Path
 
 from objnav_data.env import EnvConfig
 from objnav_data.recording.rollouts import RecordConfig, record
+from arg_types import positive_int  # bench/, the script's directory
 
 
 def one(backend: str, workers: int, episodes: int, size: int, out: Path) -> float:
@@ -34,9 +35,9 @@ def one(backend: str, workers: int, episodes: int, size: int, out: Path) -> floa
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--episodes", type=int, default=48)
-    p.add_argument("--size", type=int, default=64)
-    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--episodes", type=positive_int, default=48)
+    p.add_argument("--size", type=positive_int, default=64)
+    p.add_argument("--rounds", type=positive_int, default=2)
     a = p.parse_args()
     from objnav_data.ray_cluster import connect
 

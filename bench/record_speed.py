@@ -76,6 +76,7 @@ from objnav_data.recording import writer_process, writer_thread
 from objnav_data.recording.writer_thread import BackgroundEpisode, WriterThread
 from on_demand import have  # bench/, the script's directory
 from machine import describe  # bench/, as on_demand
+from arg_types import positive_int  # bench/, the script's directory
 
 
 def _pct_median(values) -> float:
@@ -622,10 +623,10 @@ def _handed_off(w: RecordingWriter, start, obs, first, policy: str, seq: int | N
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--wander", type=int, default=4, help="500-step episodes per round (the long regime)")
-    ap.add_argument("--long", type=int, default=12, help="expert episodes per round")
-    ap.add_argument("--short", type=int, default=200, help="random-policy episodes per round")
+    ap.add_argument("--rounds", type=positive_int, default=3)
+    ap.add_argument("--wander", type=positive_int, default=4, help="500-step episodes per round (the long regime)")
+    ap.add_argument("--long", type=positive_int, default=12, help="expert episodes per round")
+    ap.add_argument("--short", type=positive_int, default=200, help="random-policy episodes per round")
     args = ap.parse_args()
     print(describe(), flush=True)
     print("the writer process's packed hand-off: " + ("C" if writer_process.HANDOFF is not None else

@@ -29,7 +29,8 @@ import subprocess
 import sys
 import time
 
-from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
+from machine import describe  # bench/, likewise
 from record_speed import loop, timed  # bench/, likewise
 
 FRAMES = """
@@ -50,9 +51,9 @@ NEIGHBOURS = {
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rounds", type=int, default=16)
-    ap.add_argument("--episodes", type=int, default=40)
-    ap.add_argument("--size", type=int, default=224)
+    ap.add_argument("--rounds", type=positive_int, default=16)
+    ap.add_argument("--episodes", type=positive_int, default=40)
+    ap.add_argument("--size", type=positive_int, default=224)
     args = ap.parse_args()
     print(describe(), flush=True)
     from objnav_data.env import make_env

@@ -15,14 +15,15 @@ import numpy as np
 from objnav_data.sim import EmbeddedController
 from objnav_data.sim.scene import AGENT_HEIGHT
 from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
 
 ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown", "MoveAhead")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--size", type=int, default=224)
+    ap.add_argument("--steps", type=positive_int, default=5000)
+    ap.add_argument("--size", type=positive_int, default=224)
     ap.add_argument("--depth", action="store_true")
     ap.add_argument("--scene", default="Procedural_Train1")
     args = ap.parse_args()

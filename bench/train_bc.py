@@ -23,23 +23,24 @@ from objnav_train.evaluate import evaluate_agent
 from objnav_train.plots import plot_run
 from objnav_train.ppo import PPOConfig
 from objnav_train.run import train
+from arg_types import positive_float, positive_int  # bench/, the script's directory
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--episodes", type=int, default=200, help="expert episodes to record")
-    ap.add_argument("--scenes", type=int, default=24, help="procedural train scenes they come from")
-    ap.add_argument("--size", type=int, default=64)
-    ap.add_argument("--steps", type=int, default=200_000, help="recorded steps consumed by the learner")
+    ap.add_argument("--episodes", type=positive_int, default=200, help="expert episodes to record")
+    ap.add_argument("--scenes", type=positive_int, default=24, help="procedural train scenes they come from")
+    ap.add_argument("--size", type=positive_int, default=64)
+    ap.add_argument("--steps", type=positive_int, default=200_000, help="recorded steps consumed by the learner")
     ap.add_argument("--no-inflection", action="store_true")
-    ap.add_argument("--val", type=int, default=96, help="val episodes for the comparison")
+    ap.add_argument("--val", type=positive_int, default=96, help="val episodes for the comparison")
     ap.add_argument("--out", default="runs/bench-bc")
     ap.add_argument("--difficulty", nargs="+", default=["easy"], choices=["easy", "medium", "hard", "all"],
                     help="episodes recorded and evaluated (default easy, as bench/train_easy.py)")
-    ap.add_argument("--batch", type=int, default=256, help="recorded steps per update (two minibatches)")
-    ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--val-every", type=int, default=150, help="updates between validations")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--batch", type=positive_int, default=256, help="recorded steps per update (two minibatches)")
+    ap.add_argument("--lr", type=positive_float, default=1e-3)
+    ap.add_argument("--val-every", type=positive_int, default=150, help="updates between validations")
+    ap.add_argument("--threads", type=positive_int, default=2, help="torch threads")
     args = ap.parse_args()
     out = Path(args.out)
     rec = out / "expert"

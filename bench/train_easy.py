@@ -26,6 +26,7 @@ from objnav_train.plots import plot_run
 from objnav_train.ppo import PPOConfig
 from objnav_train.models import ModelConfig
 from objnav_train.run import train
+from arg_types import fraction, nonnegative_int, positive_float, positive_int  # bench/, the script's directory
 
 
 def easy_env(reward: str, scenes: int = 24, n_actions: int = 6) -> EnvConfig:
@@ -36,28 +37,30 @@ def easy_env(reward: str, scenes: int = 24, n_actions: int = 6) -> EnvConfig:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=300_000)
+    ap.add_argument("--steps", type=positive_int, default=300_000)
     ap.add_argument("--out", default="runs/bench-easy")
     ap.add_argument("--reward", default="baseline")
-    ap.add_argument("--scenes", type=int, default=24, help="procedural train scenes")
-    ap.add_argument("--episodes", type=int, default=200, help="val episodes for the final comparison")
-    ap.add_argument("--epochs", type=int, default=4, help="PPO epochs per update")
-    ap.add_argument("--workers", type=int, default=8, help="env worker processes")
-    ap.add_argument("--rollout", type=int, default=64, help="steps per worker per update")
-    ap.add_argument("--minibatches", type=int, default=4)
-    ap.add_argument("--entropy", type=float, default=0.02, help="entropy coefficient")
-    ap.add_argument("--actions", type=int, default=6, choices=(4, 6), help="4: the variant without look actions")
+    ap.add_argument("--scenes", type=positive_int, default=24, help="procedural train scenes")
+    ap.add_argument("--episodes", type=positive_int, default=200, help="val episodes for the final comparison")
+    ap.add_argument("--epochs", type=positive_int, default=4, help="PPO epochs per update")
+    ap.add_argument("--workers", type=positive_int, default=8, help="env worker processes")
+    ap.add_argument("--rollout", type=positive_int, default=64, help="steps per worker per update")
+    ap.add_argument("--minibatches", type=positive_int, default=4)
+    ap.add_argument("--entropy", type=fraction, default=0.02, help="entropy coefficient")
+    ap.add_argument("--actions", type=positive_int, default=6, choices=(4, 6),
+                    help="4: the variant without look actions")
     ap.add_argument("--norm-adv", action=argparse.BooleanOptionalAction, default=True,
                     help="advantage normalisation (on for the baseline, off for the study's proposed agents)")
-    ap.add_argument("--initial-stop-prob", type=float, default=0.0,
+    ap.add_argument("--initial-stop-prob", type=fraction, default=0.0,
                     help="Stop's probability under the initial policy (0: all actions equally likely)")
-    ap.add_argument("--gae-lambda", type=float, default=0.95,
+    ap.add_argument("--gae-lambda", type=fraction, default=0.95,
                     help="GAE lambda (1: Monte Carlo returns, unbiased whatever the critic knows)")
-    ap.add_argument("--lr", type=float, default=3e-4, help="initial learning rate (decays linearly to 1%% of it)")
+    ap.add_argument("--lr", type=positive_float, default=3e-4,
+                    help="initial learning rate (decays linearly to 1%% of it)")
     ap.add_argument("--init", default=None, help="start from this run's (or checkpoint's) weights, e.g. a BC run")
     ap.add_argument("--init-encoder", default=None, help="take only the encoder's weights from this run")
     ap.add_argument("--freeze-encoder", action="store_true", help="keep the encoder fixed (with --init-encoder)")
-    ap.add_argument("--critic-warmup", type=int, default=0,
+    ap.add_argument("--critic-warmup", type=nonnegative_int, default=0,
                     help="first updates that train only the value head (for --init from a BC run, as PIRLNav)")
     args = ap.parse_args()
     cfg = TrainConfig(env=easy_env(args.reward, args.scenes, args.actions),

@@ -28,6 +28,7 @@ from objnav_data.recording.rollouts import RecordConfig, record
 from objnav_train.config import load_config
 from objnav_train.run import train
 from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "cnn-cpu.yaml"
 
@@ -60,10 +61,10 @@ def recording(episodes: int, writer: str, tmp: Path, tag: str) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=40960)
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--steps", type=positive_int, default=40960)
+    ap.add_argument("--rounds", type=positive_int, default=2)
     ap.add_argument("--writers", nargs="+", default=["process", "thread"], choices=["process", "thread", "inline"])
-    ap.add_argument("--record-episodes", type=int, default=2000)
+    ap.add_argument("--record-episodes", type=positive_int, default=2000)
     args = ap.parse_args()
     print(describe(), flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="objnav-bench-"))

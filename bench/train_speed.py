@@ -26,6 +26,7 @@ from objnav_train.run import train
 
 from on_demand import have  # bench/, the script's directory
 from machine import describe  # bench/, as on_demand
+from arg_types import positive_int  # bench/, the script's directory
 
 PROFILE = [("env step (sim, rewards, vector env)", "time_env_s"), ("policy forward (rollout)", "time_policy_s"),
            ("storage, RND, bookkeeping (rollout)", "rollout_other"), ("GAE", "time_advantages_s"),
@@ -106,9 +107,9 @@ def sb3(cfg: TrainConfig, updates: int, recurrent: bool = False) -> float | None
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--updates", type=int, default=30)
-    ap.add_argument("--envs", type=int, default=32)
-    ap.add_argument("--rollout", type=int, default=32)
+    ap.add_argument("--updates", type=positive_int, default=30)
+    ap.add_argument("--envs", type=positive_int, default=32)
+    ap.add_argument("--rollout", type=positive_int, default=32)
     ap.add_argument("--no-sb3", action="store_true")
     ap.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
                     help="model.precision (the CPU default: auto, bfloat16 where the CPU has it natively)")

@@ -18,6 +18,7 @@ from objnav_data.env import EnvConfig, episode_set_for, make_env
 from objnav_data.env.rewards import reward_config
 from objnav_data.env.vector import make_vector_env
 from machine import describe  # bench/, the script's directory
+from arg_types import positive_int  # bench/, the script's directory
 
 
 def sync_vector_env(config: EnvConfig, n: int) -> gym.vector.SyncVectorEnv:
@@ -37,9 +38,9 @@ def rate(env, n: int, steps: int, seed: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--envs", type=int, default=32)
-    ap.add_argument("--steps", type=int, default=4096)
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--envs", type=positive_int, default=32)
+    ap.add_argument("--steps", type=positive_int, default=4096)
+    ap.add_argument("--rounds", type=positive_int, default=3)
     args = ap.parse_args()
     print(describe(), flush=True)
     cfg = EnvConfig(width=64, height=64, procedural_scenes=8, reward=reward_config("explore-till-seen-count"))
