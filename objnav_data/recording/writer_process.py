@@ -82,6 +82,7 @@ class WriterProcess:
         self._shapes: dict | None = None  # the last episode's `packed_frames`
         self._like: tuple | None = None  # ... as `frames_like`
         self._spec: tuple | None = None  # ... as `HANDOFF` checks them (`handoff_spec`)
+        self._handoff = HANDOFF  # (this writer's, whatever the module's becomes: a bench or test may set it)
         self.written: dict[str, int] = {}  # record id -> bytes of its finished file, as the child reports them
         self.bytes = 0  # of the files the child has reported
         self._error: BaseException | None = None
@@ -102,7 +103,7 @@ class WriterProcess:
         if not packed:
             self._shapes = packed_frames(obs, self._ring.capacity)
             self._like = like = frames_like(self._shapes)
-            self._spec = spec = handoff_spec(like) if HANDOFF is not None else None
+            self._spec = spec = handoff_spec(like) if self._handoff is not None else None
             packed = packable(obs, first, like)
         self._episodes[record_id] = (number, like, spec)
         self._take_in()
@@ -110,8 +111,8 @@ class WriterProcess:
         fields = begin_fields(record_id, start, grid, config, self._once(self._shapes), obs["goal"], first, policy,
                               seed) if packed else None
         if fields is not None and len(fields) * 4 <= self._ring.capacity:  # (else pickled whole, or piped)
-            if spec is not None and HANDOFF.begin(self._ring.memory, self._log.memory, number, obs, first, fields,
-                                                  *spec):
+            if spec is not None and self._handoff.begin(self._ring.memory, self._log.memory, number, obs, first,
+                                                        fields, *spec):
                 return
             frames = self._frames(obs, like)
             at = self._ring.place_bytes(fields) or self._place(self._ring, np.frombuffer(fields, np.uint8))
@@ -147,8 +148,8 @@ class WriterProcess:
         number, like, spec = self._episodes[record_id]
         if spec is not None and policy_out is None:  # in C where it can
             tail = b"" if end is None else end_fields(end)
-            if tail is not None and HANDOFF.step(ring.memory, self._log.memory, number, action, obs, record, tail,
-                                                 *spec):
+            if tail is not None and self._handoff.step(ring.memory, self._log.memory, number, action, obs, record,
+                                                       tail, *spec):
                 if end is not None:
                     del self._episodes[record_id]
                 return
