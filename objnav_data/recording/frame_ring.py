@@ -175,11 +175,11 @@ class RingReader:
     @property
     def read_to(self) -> int:
         """Ring position up to which arrays have been taken out (the writer may reuse their room)."""
-        return self._control[0]
+        return self._control[RELEASED]
 
     def replied(self) -> None:
         """Count a reply sent in the pipe (after it is written there)."""
-        self._control[1] += 1
+        self._control[REPLIES] += 1
 
     def take(self, token: RingArray) -> np.ndarray:
         """The array `token` stands for, copied out of the ring (and its room given back)."""
@@ -200,8 +200,8 @@ class RingReader:
 
     def release(self, end: int) -> None:
         """Give back the ring up to position `end` (after what is before it was copied out)."""
-        if end > self._control[0]:  # the copy is made before its room is given back
-            self._control[0] = end
+        if end > self._control[RELEASED]:  # the copy is made before its room is given back
+            self._control[RELEASED] = end
 
     def _view(self, token: RingArray) -> np.ndarray:
         count = int(np.prod(token.shape, dtype=np.int64))

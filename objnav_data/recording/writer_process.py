@@ -34,7 +34,8 @@ import numpy as np
 
 from objnav_data.env.records import EpisodeStart
 from objnav_data.errors import ObjnavError
-from objnav_data.recording.frame_ring import HEAD, MIN_BYTES, RingArray, RingRows, RingWriter, pieces, ring_bytes
+from objnav_data.recording.frame_ring import (HEAD, MIN_BYTES, REPLIES, RingArray, RingRows, RingWriter, pieces,
+                                              ring_bytes)
 from objnav_data.recording.step_log import (ORDERED, LogWriter, begin_fields, end_fields, frames_like, packable,
                                             packed_frames)
 from objnav_data.recording.writer_thread import owned_array
@@ -143,19 +144,17 @@ class WriterProcess:
         if self._error is not None:
             raise self._error
         ring = self._ring
-        if ring.control[1] > self._heard:  # (`ring.replies`)
+        if ring.control[REPLIES] > self._heard:  # (`ring.replies`)
             self._replies()
         number, like, spec = self._episodes[record_id]
-        if spec is not None and policy_out is None:  # in C where it can
-            tail = b"" if end is None else end_fields(end)
-            if tail is not None and self._handoff.step(ring.memory, self._log.memory, number, action, obs, record,
-                                                       tail, *spec):
-                if end is not None:
-                    del self._episodes[record_id]
-                return
-        packed = policy_out is None and packable(obs, record, like)
-        tail = (b"" if end is None else end_fields(end)) if packed else None  # None: the end does not fit
-        if tail is not None:
+        # the end's fields for the step's slot (None: not packed, the end does not fit or policy outputs come too)
+        tail = (b"" if end is None else end_fields(end)) if policy_out is None else None
+        if tail is not None and spec is not None and self._handoff.step(ring.memory, self._log.memory, number, action,
+                                                                        obs, record, tail, *spec):  # in C where it can
+            if end is not None:
+                del self._episodes[record_id]
+            return
+        if tail is not None and packable(obs, record, like):
             if len(like) == 1:  # rgb alone
                 rgb = obs["rgb"]
                 at = ring.put(rgb)
@@ -203,7 +202,7 @@ class WriterProcess:
         (`check` and `ring.replies` written out: an episode's begin comes this way)."""
         if self._error is not None:
             raise self._error
-        if self._ring.control[1] > self._heard:
+        if self._ring.control[REPLIES] > self._heard:
             self._replies()
 
     def _publish(self, message) -> None:
